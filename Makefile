@@ -1,0 +1,36 @@
+# tapjax: `make train` and `make test` create .venv on first use.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.tapjax-installed
+
+TRAIN_ARGS ?= --task cartpole_balance --shaping tap-self --seeds 2 --steps 30000 \
+              --eval-every 5000 --out runs/train --overwrite
+
+.PHONY: venv train test lint format clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml requirements.lock
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements.lock
+	$(PY) -m pip install -q --no-deps -e .
+	touch $(STAMP)
+
+train: $(STAMP)
+	$(VENV)/bin/tapjax train $(TRAIN_ARGS)
+
+test: $(STAMP)
+	$(PY) -m pytest tests
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+format: $(STAMP)
+	$(VENV)/bin/ruff format .
+	$(VENV)/bin/ruff check --fix .
+
+clean:
+	rm -rf $(VENV) .jax_cache runs

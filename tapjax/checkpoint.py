@@ -1,0 +1,94 @@
+"""Orbax checkpoints of the complete train state (atomic writes, keep the last K).
+
+The train state is saved as a flat ``{index: array}`` dict of its non-empty leaves: MJX's
+``Data`` holds zero-size arrays, which orbax refuses to write, and a flat layout lets a
+restore compare every leaf's shape with the expected state and say which one differs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+from tapjax.errors import TapjaxError
+
+
+def _manager(directory: Path, keep: int | None = None) -> ocp.CheckpointManager:
+  options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
+  return ocp.CheckpointManager(Path(directory).absolute(), options=options)
+
+
+def _flat(state: Any) -> tuple[list[Any], list[str]]:
+  leaves_with_paths = jax.tree_util.tree_flatten_with_path(state)[0]
+  return [leaf for _, leaf in leaves_with_paths], [
+    jax.tree_util.keystr(p) for p, _ in leaves_with_paths
+  ]
+
+
+def _payload(leaves: list[Any]) -> dict[str, Any]:
+  return {f"{i:05d}": leaf for i, leaf in enumerate(leaves) if np.size(leaf) > 0}
+
+
+def save(directory: Path, step: int, state: Any, keep: int = 2) -> None:
+  """Saves ``state`` as checkpoint ``step``; orbax writes to a temp dir and renames it."""
+  leaves, _ = _flat(state)
+  mngr = _manager(directory, keep)
+  try:
+    mngr.save(step, args=ocp.args.StandardSave(_payload(leaves)))
+    mngr.wait_until_finished()
+  except OSError as e:
+    raise TapjaxError(f"cannot write checkpoint {step} to {directory}: {e}") from e
+  finally:
+    mngr.close()
+
+
+def steps(directory: Path) -> list[int]:
+  if not Path(directory).exists():
+    return []
+  mngr = _manager(directory)
+  try:
+    return sorted(mngr.all_steps())
+  finally:
+    mngr.close()
+
+
+def restore(directory: Path, step: int, like: Any) -> Any:
+  """Restores checkpoint ``step`` into the structure (and shapes) of ``like``."""
+  leaves, paths = _flat(like)
+  abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _payload(leaves))
+  mngr = _manager(directory)
+  try:
+    meta = mngr.item_metadata(step)
+    if meta is not None and hasattr(meta, "keys"):
+      for name, m in meta.items():
+        want = abstract.get(name)
+        shape = tuple(getattr(m, "shape", ()))
+        if want is None or tuple(want.shape) != shape:
+          where = paths[int(name)] if int(name) < len(paths) else name
+          raise TapjaxError(
+            f"checkpoint {step} in {directory} does not match this run: leaf {where} has "
+            f"shape {shape}, expected {None if want is None else tuple(want.shape)}"
+          )
+    restored = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+  except TapjaxError:
+    raise
+  except Exception as e:  # orbax raises many types; the user needs one line
+    first = str(e).splitlines()[0] if str(e) else ""
+    raise TapjaxError(
+      f"cannot restore checkpoint {step} from {directory}: {type(e).__name__}: {first}"
+    ) from e
+  finally:
+    mngr.close()
+  new_leaves = [restored.get(f"{i:05d}", leaf) for i, leaf in enumerate(leaves)]
+  return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(like), new_leaves)
+
+
+def restore_latest(directory: Path, like: Any) -> tuple[Any, int]:
+  available = steps(directory)
+  if not available:
+    raise TapjaxError(f"no checkpoint found in {directory}")
+  return restore(directory, available[-1], like), available[-1]

@@ -1,0 +1,101 @@
+"""``tapjax`` command line: ``tapjax train ...``, ``tapjax tasks``.
+
+The ``train`` flags are generated from ``TrainConfig`` by tyro, so every config field is a flag.
+User errors print one line (``tapjax: error: ...``) and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+USAGE = """usage: tapjax {train,tasks} ...
+
+  tapjax train [--task T --algo A --shaping S --seeds N --steps K --out DIR ...]
+                                  train (see `tapjax train --help` for every flag)
+  tapjax train --resume RUN_DIR   continue a run from its last checkpoint
+  tapjax tasks                    list tasks with observation/action sizes
+"""
+
+
+def _fail(message: str) -> None:
+  print(f"tapjax: error: {message}", file=sys.stderr)
+  raise SystemExit(2)
+
+
+def cmd_tasks(argv: list[str]) -> None:
+  from tapjax.envs import TASKS
+
+  if argv:
+    _fail(f"`tapjax tasks` takes no arguments, got {' '.join(argv)}")
+  print(f"{'task':<26}{'obs':>5}{'act':>5}  playground name")
+  for name, spec in sorted(TASKS.items()):
+    print(f"{name:<26}{spec.obs_dim:>5}{spec.action_dim:>5}  {spec.playground_name}")
+
+
+def cmd_train(argv: list[str]) -> None:
+  import tyro
+
+  from tapjax.config import TrainConfig
+  from tapjax.errors import TapjaxError
+
+  resume = None
+  if "--resume" in argv:
+    i = argv.index("--resume")
+    if i + 1 >= len(argv):
+      _fail("--resume needs a run directory")
+    resume = argv[i + 1]
+    argv = argv[:i] + argv[i + 2 :]
+  try:
+    if resume is not None:
+      path = Path(resume) / "config.json"
+      if not path.exists():
+        _fail(f"--resume {resume}: no config.json there (not a tapjax run directory)")
+      saved = TrainConfig.from_dict(json.loads(path.read_text()))
+      config = tyro.cli(TrainConfig, args=argv, default=saved, prog="tapjax train")
+      changed = {
+        f.name
+        for f in dataclasses.fields(TrainConfig)
+        if getattr(config, f.name) != getattr(saved, f.name)
+      } - {"progress", "steps"}
+      if changed:
+        _fail(f"--resume cannot change {sorted(changed)}; only --steps and --progress may differ")
+      config = dataclasses.replace(config, out=resume)
+    else:
+      config = tyro.cli(
+        TrainConfig,
+        args=argv,
+        prog="tapjax train",
+        description="Train TD3 with TAP shaping, seeds vmapped in one process.",
+      )
+    import jax
+
+    from tapjax.train import run
+
+    cache = Path.home() / ".cache" / "tapjax" / "jax"
+    jax.config.update("jax_compilation_cache_dir", str(cache))
+    result = run(config, resume=resume is not None)
+  except TapjaxError as e:
+    _fail(str(e))
+  final = [r["return"] for r in result.evals if r["step"] == max(x["step"] for x in result.evals)]
+  print(
+    f"final eval return: mean {sum(final) / len(final):.1f} over {len(final)} seeds"
+    + (f"; outputs in {result.out}" if result.out else "")
+  )
+
+
+def main(argv: list[str] | None = None) -> None:
+  argv = sys.argv[1:] if argv is None else argv
+  if not argv or argv[0] in ("-h", "--help"):
+    print(USAGE)
+    raise SystemExit(0 if argv else 2)
+  commands = {"train": cmd_train, "tasks": cmd_tasks}
+  if argv[0] not in commands:
+    _fail(f"unknown command {argv[0]!r}; valid: {', '.join(commands)}")
+  commands[argv[0]](argv[1:])
+
+
+if __name__ == "__main__":
+  main()

@@ -1,0 +1,142 @@
+"""One typed, frozen run configuration; the CLI is generated from it (tyro)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Any
+
+from tapjax.errors import TapjaxError
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+  """A tapjax training run. Defaults are the TAP paper's TD3 settings (Table 1)."""
+
+  task: str = "cartpole_balance"
+  """Task name, see `tapjax tasks`."""
+  algo: str = "td3"
+  """Base algorithm: td3."""
+  shaping: str = "tap-self"
+  """Shaping method: base (none) or tap-self (live target networks as potential)."""
+  seeds: int = 1
+  """Number of seeds trained together in one process (vmapped)."""
+  seed: int = 0
+  """First seed; the run trains seeds seed .. seed+seeds-1."""
+  steps: int = 100_000
+  """Environment steps per seed."""
+  eval_every: int = 10_000
+  """Evaluate every this many environment steps (and at step 0)."""
+  eval_episodes: int = 5
+  """Deterministic-policy evaluation episodes, on environment seeds seed+100."""
+  start_steps: int = 8000
+  """Uniformly random actions (and no updates) for this many initial steps."""
+  chunk_steps: int = 1000
+  """Steps run per jitted call (lax.scan); must divide steps, start_steps and eval_every."""
+  episode_length: int = 1000
+  """Time limit of an episode; reaching it is a truncation, not a terminal state."""
+  batch_size: int = 256
+  buffer_size: int = 1_000_000
+  """Replay capacity per seed (allocated: min(buffer_size, steps), which holds the same data)."""
+  gamma: float = 0.99
+  tau: float = 0.005
+  """Polyak rate of the target networks."""
+  actor_lr: float = 1e-3
+  critic_lr: float = 1e-3
+  hidden: tuple[int, ...] = (256, 256)
+  """Hidden layer widths of actor and critic."""
+  expl_noise: float = 0.1
+  """Std of the Gaussian exploration noise added to actions."""
+  policy_noise: float = 0.2
+  """Std of the target policy smoothing noise."""
+  noise_clip: float = 0.5
+  policy_freq: int = 2
+  """Actor and target updates happen every this many critic updates."""
+  tap_critic: str = "min"
+  """Target critic in TAP's potential: min (of the twins, as TD3's own target) or q1."""
+  out: str | None = None
+  """Run directory for config, CSVs, checkpoints and plot."""
+  overwrite: bool = False
+  """Allow writing into an existing --out directory (its contents are replaced)."""
+  checkpoint_every: int = 0
+  """Checkpoint the full train state every this many steps (0: only at the end)."""
+  keep_checkpoints: int = 2
+  """How many recent checkpoints to keep."""
+  progress: bool = True
+  """Show a progress bar."""
+
+  @property
+  def capacity(self) -> int:
+    return min(self.buffer_size, self.steps)
+
+  def to_json(self) -> str:
+    return json.dumps(dataclasses.asdict(self), indent=2)
+
+  @classmethod
+  def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - fields
+    if unknown:
+      raise TapjaxError(f"unknown config fields {sorted(unknown)}; valid: {sorted(fields)}")
+    if "hidden" in data:
+      data = {**data, "hidden": tuple(data["hidden"])}
+    return cls(**data)
+
+
+def validate(config: TrainConfig) -> None:
+  """Raises a one-line ``TapjaxError`` naming the bad field and what is valid."""
+  from tapjax.agents import ALGOS
+  from tapjax.envs import task_spec
+  from tapjax.potentials import get_potential
+
+  task_spec(config.task)
+  if config.algo not in ALGOS:
+    raise TapjaxError(f"unknown algo {config.algo!r}; valid: {', '.join(ALGOS)}")
+  get_potential(config.shaping)
+  positive = (
+    "seeds",
+    "steps",
+    "eval_every",
+    "eval_episodes",
+    "chunk_steps",
+    "episode_length",
+    "batch_size",
+    "buffer_size",
+    "policy_freq",
+    "keep_checkpoints",
+  )
+  for name in positive:
+    value = getattr(config, name)
+    if not isinstance(value, int) or value <= 0:
+      raise TapjaxError(f"--{name.replace('_', '-')} must be a positive integer, got {value!r}")
+  for name in ("start_steps", "checkpoint_every", "seed"):
+    if getattr(config, name) < 0:
+      raise TapjaxError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(config, name)}")
+  if config.batch_size > config.buffer_size:
+    raise TapjaxError(
+      f"--batch-size {config.batch_size} is larger than --buffer-size {config.buffer_size}; "
+      "the batch must fit in the buffer"
+    )
+  if not 0.0 < config.gamma <= 1.0:
+    raise TapjaxError(f"--gamma must be in (0, 1], got {config.gamma}")
+  if not 0.0 < config.tau <= 1.0:
+    raise TapjaxError(f"--tau must be in (0, 1], got {config.tau}")
+  for name in ("actor_lr", "critic_lr"):
+    if not getattr(config, name) > 0.0:
+      raise TapjaxError(f"--{name.replace('_', '-')} must be > 0, got {getattr(config, name)}")
+  for name in ("expl_noise", "policy_noise", "noise_clip"):
+    if getattr(config, name) < 0.0:
+      raise TapjaxError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(config, name)}")
+  if not config.hidden or any(w <= 0 for w in config.hidden):
+    raise TapjaxError(f"--hidden must be positive layer widths, got {config.hidden}")
+  if config.tap_critic not in ("min", "q1"):
+    raise TapjaxError(f"--tap-critic must be 'min' or 'q1', got {config.tap_critic!r}")
+  k = config.chunk_steps
+  if k % config.policy_freq:
+    raise TapjaxError(f"--chunk-steps {k} must be a multiple of --policy-freq {config.policy_freq}")
+  for name in ("steps", "start_steps", "eval_every", "checkpoint_every"):
+    if getattr(config, name) % k:
+      raise TapjaxError(
+        f"--{name.replace('_', '-')} {getattr(config, name)} must be a multiple of "
+        f"--chunk-steps {k}"
+      )

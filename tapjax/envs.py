@@ -1,0 +1,166 @@
+"""MJX ports of DeepMind Control Suite tasks (MuJoCo Playground), with explicit time limits.
+
+Playground's own training wrapper is not used: it auto-resets to a cached first state and
+overwrites the final observation. Here every reset draws a fresh random initial state, a time
+limit is a truncation (the transition keeps the true last observation ``obs_t`` and bootstraps
+through it), and a step whose physics went non-finite is flagged as a fault: the caller resets
+that environment, counts it, and never stores the transition.
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+from typing import Any, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from tapjax.errors import TapjaxError
+
+
+class TaskSpec(NamedTuple):
+  """Static facts of one task; ``obs_dim``/``action_dim`` are checked against the env by tests."""
+
+  playground_name: str
+  obs_dim: int
+  action_dim: int
+
+
+def _snake(name: str) -> str:
+  return re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
+
+
+# Adding a task is one line. Dimensions are recorded so that `tapjax tasks` and prior-shape
+# checks need not compile 25 MuJoCo models (about 40 s); tests/test_envs.py verifies each one.
+_PLAYGROUND_TASKS = {
+  "AcrobotSwingup": (6, 1),
+  "AcrobotSwingupSparse": (6, 1),
+  "BallInCup": (8, 2),
+  "CartpoleBalance": (5, 1),
+  "CartpoleBalanceSparse": (5, 1),
+  "CartpoleSwingup": (5, 1),
+  "CartpoleSwingupSparse": (5, 1),
+  "CheetahRun": (17, 6),
+  "FingerSpin": (9, 2),
+  "FingerTurnEasy": (12, 2),
+  "FingerTurnHard": (12, 2),
+  "FishSwim": (24, 5),
+  "HopperHop": (15, 4),
+  "HopperStand": (15, 4),
+  "HumanoidStand": (67, 21),
+  "HumanoidWalk": (67, 21),
+  "HumanoidRun": (67, 21),
+  "PendulumSwingup": (3, 1),
+  "PointMass": (4, 2),
+  "ReacherEasy": (6, 2),
+  "ReacherHard": (6, 2),
+  "SwimmerSwimmer6": (25, 5),
+  "WalkerRun": (24, 6),
+  "WalkerStand": (24, 6),
+  "WalkerWalk": (24, 6),
+}
+
+TASKS: dict[str, TaskSpec] = {
+  _snake(name): TaskSpec(name, obs, act) for name, (obs, act) in _PLAYGROUND_TASKS.items()
+}
+
+
+def task_spec(task: str) -> TaskSpec:
+  """Looks up a task by its snake_case name, or raises a one-line error listing valid names."""
+  if task not in TASKS:
+    raise TapjaxError(f"unknown task {task!r}; valid tasks: {', '.join(sorted(TASKS))}")
+  return TASKS[task]
+
+
+@functools.cache
+def load_playground(task: str) -> Any:
+  """Builds the Playground env with ``impl="jax"`` (its Warp default is 20-80x slower on CPU)."""
+  from mujoco_playground import dm_control_suite
+
+  return dm_control_suite.load(task_spec(task).playground_name, config_overrides={"impl": "jax"})
+
+
+class Transition(NamedTuple):
+  """One environment transition, rlax-style time indices."""
+
+  obs_tm1: chex.Array  # [obs_dim]
+  a_tm1: chex.Array  # [action_dim]
+  r_t: chex.Array  # []
+  discount_t: chex.Array  # [] 1 unless obs_t is a true terminal (DMC has none); not gamma
+  obs_t: chex.Array  # [obs_dim] the true next observation, also at a time limit
+
+
+@struct.dataclass
+class EnvState:
+  """One environment's state. Arrays only."""
+
+  pipeline: Any  # Playground mjx_env.State
+  t: chex.Array  # [] int32, steps taken in the current episode
+  episode_return: chex.Array  # [] float32, return of the current episode so far
+  key: chex.Array  # [2] uint32, draws the next fresh initial state
+
+
+class StepInfo(NamedTuple):
+  valid: chex.Array  # [] bool, False when the physics went non-finite (do not store)
+  fault: chex.Array  # [] bool, physics fault: the env was reset
+  truncated: chex.Array  # [] bool, time limit reached: the env was reset
+  episode_return: chex.Array  # [] return of the episode that just ended (else 0)
+
+
+class Env(NamedTuple):
+  """Pure functions over ``EnvState`` for one environment; batch with ``vmap``."""
+
+  reset: Any  # (key) -> EnvState
+  step: Any  # (EnvState, action) -> (EnvState, Transition, StepInfo)
+  obs_dim: int
+  action_dim: int
+  episode_length: int
+
+
+def make_env(task: str, episode_length: int = 1000) -> Env:
+  """Wraps a Playground task: fresh random resets, truncation at ``episode_length``, NaN faults."""
+  spec = task_spec(task)
+  inner = load_playground(task)
+
+  def reset(key: chex.Array) -> EnvState:
+    key, k_reset = jax.random.split(key)
+    pipeline = inner.reset(k_reset)
+    return EnvState(
+      pipeline=pipeline,
+      t=jnp.zeros((), jnp.int32),
+      episode_return=jnp.zeros((), jnp.float32),
+      key=key,
+    )
+
+  def step(state: EnvState, action: chex.Array) -> tuple[EnvState, Transition, StepInfo]:
+    chex.assert_shape(action, (spec.action_dim,))
+    nxt = inner.step(state.pipeline, action)
+    fault = (nxt.done > 0) | ~jnp.all(jnp.isfinite(nxt.obs)) | ~jnp.isfinite(nxt.reward)
+    t = state.t + 1
+    truncated = (t >= episode_length) & ~fault
+    transition = Transition(
+      obs_tm1=state.pipeline.obs,
+      a_tm1=action,
+      r_t=nxt.reward.astype(jnp.float32),
+      discount_t=jnp.ones((), jnp.float32),
+      obs_t=nxt.obs,
+    )
+    episode_return = state.episode_return + jnp.where(fault, 0.0, nxt.reward)
+    # A fresh random initial state is drawn every step and selected where an episode ends.
+    # Under vmap a lax.cond becomes this select anyway.
+    fresh = reset(state.key)
+    done = fault | truncated
+    stepped = EnvState(pipeline=nxt, t=t, episode_return=episode_return, key=state.key)
+    new_state = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, stepped)
+    info = StepInfo(
+      valid=~fault,
+      fault=fault,
+      truncated=truncated,
+      episode_return=jnp.where(truncated, episode_return, 0.0),
+    )
+    return new_state, transition, info
+
+  return Env(reset, step, spec.obs_dim, spec.action_dim, episode_length)

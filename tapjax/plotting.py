@@ -1,0 +1,53 @@
+"""Learning curves: mean over seeds with a 95% confidence band (Student t)."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def mean_ci(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float]:
+  """Mean and half-width of the t-based confidence interval of the mean over seeds."""
+  from scipy import stats
+
+  values = np.asarray(values, float)
+  n = len(values)
+  if n < 2:
+    return float(values.mean()), 0.0
+  half = stats.t.ppf(0.5 + confidence / 2, n - 1) * values.std(ddof=1) / np.sqrt(n)
+  return float(values.mean()), float(half)
+
+
+def curve(rows: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+  """(steps, mean, ci half-width) from eval rows with keys step, seed, return."""
+  by_step = defaultdict(list)
+  for r in rows:
+    by_step[int(r["step"])].append(float(r["return"]))
+  steps = np.array(sorted(by_step))
+  stats = np.array([mean_ci(np.array(by_step[s])) for s in steps])
+  return steps, stats[:, 0], stats[:, 1]
+
+
+def learning_curve(runs: dict[str, list[dict[str, Any]]], path: Path, title: str = "") -> None:
+  """Writes a PNG with one mean curve and 95% band per run label."""
+  import matplotlib
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+
+  fig, ax = plt.subplots(figsize=(6, 4))
+  for label, rows in runs.items():
+    steps, mean, half = curve(rows)
+    ax.plot(steps, mean, label=label)
+    ax.fill_between(steps, mean - half, mean + half, alpha=0.25)
+  ax.set_xlabel("environment steps")
+  ax.set_ylabel("evaluation return")
+  ax.set_title(title)
+  ax.grid(alpha=0.3)
+  ax.legend()
+  fig.tight_layout()
+  fig.savefig(path, dpi=120)
+  plt.close(fig)

@@ -1,0 +1,313 @@
+"""The jitted training loop: K environment steps plus updates per call, seeds on a vmap axis.
+
+``make_trainer`` returns pure functions of one seed's ``TrainState``; ``run`` drives them from
+Python (evaluation, logging, checkpoints, plots). Seed i's computation never reads another
+seed's state, so seed i inside an N-seed run matches seed i trained alone.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from tapjax import replay as replay_lib
+from tapjax.agents import make_agent
+from tapjax.config import TrainConfig, validate
+from tapjax.envs import EnvState, make_env
+from tapjax.errors import TapjaxError
+from tapjax.evaluate import make_evaluate
+from tapjax.networks import make_networks
+from tapjax.potentials import get_potential
+from tapjax.replay import ReplayState
+
+METRIC_KEYS = (
+  "critic_loss",
+  "actor_loss",
+  "q_mean",
+  "target_mean",
+  "shaping_mean",
+  "train_return",
+  "nan_resets",
+)
+
+
+@struct.dataclass
+class TrainState:
+  """Everything one seed's training needs. Arrays only; vmapped runs add a leading seed axis."""
+
+  agent: Any  # agent state: params, targets, optimizer states
+  replay: ReplayState
+  env: EnvState
+  prior: Any  # frozen potential params (TAP-Same/Cross), or None
+  key: chex.Array  # [2] uint32
+  seed: chex.Array  # [] int32
+  step: chex.Array  # [] int32, environment steps taken
+  nan_resets: chex.Array  # [] int32, physics faults so far
+
+
+class Trainer(NamedTuple):
+  init: Any  # (seed) -> TrainState
+  collect_chunk: Any  # (TrainState) -> (TrainState, metrics): random actions, no updates
+  train_chunk: Any  # (TrainState) -> (TrainState, metrics)
+  evaluate: Any  # (TrainState) -> returns [episodes]
+  env: Any
+  agent: Any
+  networks: Any
+
+
+def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
+  """Pure per-seed training functions for ``config`` (static: shapes, K, algo, shaping)."""
+  env = make_env(config.task, config.episode_length)
+  networks = make_networks(env.obs_dim, env.action_dim, config.hidden)
+  potential = get_potential(config.shaping)
+  agent = make_agent(config, networks, potential)
+  evaluate = make_evaluate(env, agent.act, config.eval_episodes)
+  k = config.chunk_steps
+
+  def init(seed: chex.Array) -> TrainState:
+    key = jax.random.PRNGKey(seed)
+    key, k_agent, k_env = jax.random.split(key, 3)
+    return TrainState(
+      agent=agent.init(k_agent),
+      replay=replay_lib.init(config.capacity, env.obs_dim, env.action_dim),
+      env=env.reset(k_env),
+      prior=prior,
+      key=key,
+      seed=jnp.asarray(seed, jnp.int32),
+      step=jnp.zeros((), jnp.int32),
+      nan_resets=jnp.zeros((), jnp.int32),
+    )
+
+  def env_step(ts: TrainState, key: chex.Array, random_actions: bool):
+    if random_actions:
+      action = jax.random.uniform(key, (env.action_dim,), minval=-1.0, maxval=1.0)
+    else:
+      action = agent.act(ts.agent.actor_params, ts.env.pipeline.obs)
+      noise = config.expl_noise * jax.random.normal(key, action.shape)
+      action = jnp.clip(action + noise, -1.0, 1.0)
+    env_state, transition, info = env.step(ts.env, action)
+    ts = ts.replace(
+      env=env_state,
+      replay=replay_lib.add(ts.replay, transition, info.valid),
+      step=ts.step + 1,
+      nan_resets=ts.nan_resets + info.fault.astype(jnp.int32),
+    )
+    return ts, info
+
+  def episode_stats(infos):
+    ended = jnp.sum(infos.truncated)
+    return jnp.where(ended > 0, jnp.sum(infos.episode_return) / jnp.maximum(ended, 1), jnp.nan)
+
+  def collect_chunk(ts: TrainState):
+    def body(ts, _):
+      key, k_act = jax.random.split(ts.key)
+      ts, info = env_step(ts.replace(key=key), k_act, random_actions=True)
+      return ts, info
+
+    ts, infos = jax.lax.scan(body, ts, None, length=k)
+    nan = jnp.full((), jnp.nan)
+    metrics = {name: nan for name in METRIC_KEYS}
+    metrics.update(train_return=episode_stats(infos), nan_resets=ts.nan_resets)
+    return ts, metrics
+
+  def train_chunk(ts: TrainState):
+    def period(ts, _):
+      # One delayed-update period: policy_freq (env step + critic update), the last one also
+      # updating the actor and the targets (TD3's d = 2).
+      critic_metrics, infos = [], []
+      for j in range(config.policy_freq):
+        key, k_act, k_sample, k_update = jax.random.split(ts.key, 4)
+        ts, info = env_step(ts.replace(key=key), k_act, random_actions=False)
+        batch = replay_lib.sample(ts.replay, k_sample, config.batch_size)
+        potential_params = potential.select(ts.agent, ts.prior)
+        last = j == config.policy_freq - 1
+        agent_state, m = agent.update(ts.agent, batch, potential_params, k_update, last)
+        ts = ts.replace(agent=agent_state)
+        critic_metrics.append(m)
+        infos.append(info)
+      mean = {
+        k_: jnp.mean(jnp.stack([m[k_] for m in critic_metrics]))
+        for k_ in ("critic_loss", "q_mean", "target_mean", "shaping_mean")
+      }
+      mean["actor_loss"] = critic_metrics[-1]["actor_loss"]
+      return ts, (mean, jax.tree.map(lambda *x: jnp.stack(x), *infos))
+
+    ts, (metrics, infos) = jax.lax.scan(period, ts, None, length=k // config.policy_freq)
+    metrics = jax.tree.map(jnp.mean, metrics)
+    metrics.update(train_return=episode_stats(infos), nan_resets=ts.nan_resets)
+    return ts, metrics
+
+  def evaluate_state(ts: TrainState):
+    return evaluate(ts.agent.actor_params, ts.seed)
+
+  return Trainer(init, collect_chunk, train_chunk, evaluate_state, env, agent, networks)
+
+
+class CompiledTrainer(NamedTuple):
+  """``Trainer`` functions vmapped over seeds and jitted (states are donated)."""
+
+  init: Any
+  collect_chunk: Any
+  train_chunk: Any
+  evaluate: Any
+  trainer: Trainer
+
+
+def compile_trainer(trainer: Trainer) -> CompiledTrainer:
+  return CompiledTrainer(
+    init=jax.jit(jax.vmap(trainer.init)),
+    collect_chunk=jax.jit(jax.vmap(trainer.collect_chunk), donate_argnums=0),
+    train_chunk=jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0),
+    evaluate=jax.jit(jax.vmap(trainer.evaluate)),
+    trainer=trainer,
+  )
+
+
+def advance(compiled: CompiledTrainer, config: TrainConfig, states: TrainState, step: int):
+  """Runs one chunk starting at env step ``step`` (a Python int): collect or train."""
+  if step < config.start_steps:
+    return compiled.collect_chunk(states)
+  return compiled.train_chunk(states)
+
+
+# ----------------------------------------------------------------------------- the driver
+
+
+class RunResult(NamedTuple):
+  config: TrainConfig
+  states: TrainState
+  evals: list[dict[str, Any]]  # rows: step, seed, return, wall_time
+  metrics: list[dict[str, Any]]
+  out: Path | None
+
+
+def _prepare_out(config: TrainConfig) -> Path | None:
+  if config.out is None:
+    return None
+  out = Path(config.out)
+  if out.exists() and any(out.iterdir()):
+    if not config.overwrite:
+      raise TapjaxError(
+        f"--out {out} already exists and is not empty; pass --overwrite to replace it, "
+        "or --resume to continue it"
+      )
+    shutil.rmtree(out)
+  out.mkdir(parents=True, exist_ok=True)
+  (out / "config.json").write_text(config.to_json())
+  return out
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+  if not rows:
+    return
+  tmp = path.with_suffix(".tmp")
+  with tmp.open("w", newline="") as f:
+    writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+  os.replace(tmp, path)
+
+
+def _read_csv(path: Path) -> list[dict[str, Any]]:
+  if not path.exists():
+    return []
+  with path.open() as f:
+    rows = list(csv.DictReader(f))
+  conv = lambda v: float(v) if v not in ("", "nan") else float("nan")  # noqa: E731
+  return [{k: (int(v) if k in ("step", "seed") else conv(v)) for k, v in r.items()} for r in rows]
+
+
+def run(config: TrainConfig, resume: bool = False, prior: Any = None) -> RunResult:
+  """Trains ``config.seeds`` seeds in one process; writes the run directory if ``config.out``."""
+  from tapjax import checkpoint, plotting
+
+  validate(config)
+  out = Path(config.out) if resume else _prepare_out(config)
+  seeds = np.arange(config.seed, config.seed + config.seeds, dtype=np.int32)
+  trainer = make_trainer(config, prior)
+  compiled = compile_trainer(trainer)
+
+  t_start = time.perf_counter()
+  states = compiled.init(seeds)
+  evals: list[dict[str, Any]] = []
+  metrics_rows: list[dict[str, Any]] = []
+  wall_offset = 0.0
+  step = 0
+  if resume:
+    states, step = checkpoint.restore_latest(out / "checkpoints", states)
+    evals = [r for r in _read_csv(out / "evals.csv") if r["step"] <= step]
+    metrics_rows = [r for r in _read_csv(out / "metrics.csv") if r["step"] <= step]
+    wall_offset = max([r["wall_time"] for r in evals], default=0.0)
+
+  def wall():
+    return wall_offset + time.perf_counter() - t_start
+
+  def do_eval(states, step):
+    returns = np.asarray(jax.device_get(compiled.evaluate(states)))  # [seeds, episodes]
+    w = wall()
+    for s, r in zip(seeds, returns.mean(axis=1), strict=True):
+      evals.append({"step": step, "seed": int(s), "return": float(r), "wall_time": round(w, 2)})
+    return float(returns.mean())
+
+  last_eval = do_eval(states, 0) if step == 0 else evals[-1]["return"] if evals else float("nan")
+  if out is not None:
+    _write_csv(out / "evals.csv", evals)
+
+  bar = None
+  if config.progress:
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=config.steps, initial=step, unit="step", desc=config.task, dynamic_ncols=True)
+    bar.set_postfix(eval=f"{last_eval:.1f}")
+  while step < config.steps:
+    states, m = advance(compiled, config, states, step)
+    step += config.chunk_steps
+    m = jax.device_get(m)
+    for i, s in enumerate(seeds):
+      metrics_rows.append(
+        {"step": step, "seed": int(s), **{k: float(np.asarray(m[k])[i]) for k in METRIC_KEYS}}
+      )
+    if step % config.eval_every == 0 or step == config.steps:
+      last_eval = do_eval(states, step)
+      if bar is None:
+        print(f"step {step}: eval mean {last_eval:.1f}, wall {wall():.0f}s", flush=True)
+      if out is not None:
+        _write_csv(out / "evals.csv", evals)
+        _write_csv(out / "metrics.csv", metrics_rows)
+    if out is not None and config.checkpoint_every and step % config.checkpoint_every == 0:
+      _write_csv(out / "metrics.csv", metrics_rows)
+      checkpoint.save(out / "checkpoints", step, states, config.keep_checkpoints)
+    if bar is not None:
+      bar.update(config.chunk_steps)
+      bar.set_postfix(eval=f"{last_eval:.1f}")
+  if bar is not None:
+    bar.close()
+
+  if out is not None:
+    _write_csv(out / "evals.csv", evals)
+    _write_csv(out / "metrics.csv", metrics_rows)
+    checkpoint.save(out / "checkpoints", step, states, config.keep_checkpoints)
+    plotting.learning_curve(
+      {config.shaping: evals},
+      out / "learning_curve.png",
+      title=f"{config.algo} {config.task}, {config.seeds} seeds",
+    )
+    summary = {
+      "steps": step,
+      "seeds": config.seeds,
+      "wall_time_s": round(wall(), 1),
+      "final_eval_mean": float(np.mean([r["return"] for r in evals if r["step"] == step])),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+  return RunResult(config, states, evals, metrics_rows, out)

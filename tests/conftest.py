@@ -1,0 +1,40 @@
+"""Shared fixtures: one tiny config and its compiled trainer, reused across test modules."""
+
+import dataclasses
+from pathlib import Path
+
+import jax
+import pytest
+
+jax.config.update("jax_compilation_cache_dir", str(Path(__file__).parents[1] / ".jax_cache"))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+from tapjax.config import TrainConfig  # noqa: E402
+
+# Small shapes, same code paths: every chunk trains (start_steps < steps), episodes truncate.
+TINY = TrainConfig(
+  task="cartpole_balance",
+  shaping="tap-self",
+  seeds=1,
+  steps=80,
+  start_steps=20,
+  chunk_steps=20,
+  eval_every=40,
+  eval_episodes=2,
+  episode_length=30,
+  batch_size=16,
+  buffer_size=1000,
+  hidden=(32, 32),
+  progress=False,
+)
+
+
+def tiny(**overrides) -> TrainConfig:
+  return dataclasses.replace(TINY, **overrides)
+
+
+@pytest.fixture(scope="session")
+def tiny_compiled():
+  from tapjax.train import compile_trainer, make_trainer
+
+  return compile_trainer(make_trainer(TINY))

@@ -1,0 +1,91 @@
+"""`tapjax` CLI: a short run produces the complete run directory; bad input is one line."""
+
+import csv
+import json
+
+import pytest
+
+from tapjax.cli import main
+
+TINY_FLAGS = [
+  "--task",
+  "cartpole_balance",
+  "--shaping",
+  "tap-self",
+  "--seeds",
+  "2",
+  "--steps",
+  "80",
+  "--start-steps",
+  "20",
+  "--chunk-steps",
+  "20",
+  "--eval-every",
+  "40",
+  "--eval-episodes",
+  "2",
+  "--episode-length",
+  "30",
+  "--batch-size",
+  "16",
+  "--buffer-size",
+  "1000",
+  "--hidden",
+  "32",
+  "32",
+  "--no-progress",
+]
+
+
+def test_short_cli_run_writes_complete_run_dir(tmp_path, capsys):
+  out = tmp_path / "run"
+  main(["train", *TINY_FLAGS, "--out", str(out)])
+  assert "final eval return" in capsys.readouterr().out
+  for name in ("config.json", "evals.csv", "metrics.csv", "learning_curve.png", "summary.json"):
+    assert (out / name).is_file(), name
+  config = json.loads((out / "config.json").read_text())
+  assert config["seeds"] == 2 and config["shaping"] == "tap-self"
+  with (out / "evals.csv").open() as f:
+    rows = list(csv.DictReader(f))
+  assert [r["step"] for r in rows] == ["0", "0", "40", "40", "80", "80"]
+  assert set(rows[0]) == {"step", "seed", "return", "wall_time"}
+  with (out / "metrics.csv").open() as f:
+    metrics = list(csv.DictReader(f))
+  assert len(metrics) == 4 * 2
+  assert {"critic_loss", "actor_loss", "q_mean", "shaping_mean", "nan_resets"} <= set(metrics[0])
+  assert (out / "checkpoints" / "80").is_dir()
+
+
+BAD = [
+  (["--task", "nope"], "unknown task 'nope'; valid tasks:"),
+  (["--algo", "ppo"], "unknown algo 'ppo'; valid: td3"),
+  (["--shaping", "magic"], "unknown shaping 'magic'; valid: base, tap-self"),
+  (["--steps", "0"], "--steps must be a positive integer, got 0"),
+  (["--seeds", "-1"], "--seeds must be a positive integer, got -1"),
+  (["--batch-size", "512", "--buffer-size", "256"], "--batch-size 512 is larger than"),
+  (["--steps", "1001"], "--steps 1001 must be a multiple of --chunk-steps 1000"),
+]
+
+
+@pytest.mark.parametrize("flags,message", BAD)
+def test_bad_input_is_a_one_line_error(flags, message, capsys):
+  with pytest.raises(SystemExit) as e:
+    main(["train", *flags])
+  assert e.value.code == 2
+  err = capsys.readouterr().err.strip()
+  assert err.startswith("tapjax: error: ") and message in err
+  assert len(err.splitlines()) == 1
+
+
+def test_existing_out_needs_overwrite(tmp_path, capsys):
+  (tmp_path / "keep.txt").write_text("precious")
+  with pytest.raises(SystemExit):
+    main(["train", "--out", str(tmp_path)])
+  assert "already exists" in capsys.readouterr().err
+  assert (tmp_path / "keep.txt").read_text() == "precious"
+
+
+def test_tasks_lists_sizes(capsys):
+  main(["tasks"])
+  out = capsys.readouterr().out
+  assert "humanoid_walk" in out and " 67   21" in out

@@ -1,0 +1,81 @@
+"""Every task resets and steps under jit with impl="jax"; truncation keeps the true s'."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tapjax import replay
+from tapjax.envs import TASKS, load_playground, make_env, task_spec
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_task_resets_and_steps_under_jit(task):
+  env = make_env(task, episode_length=1000)
+  inner = load_playground(task)
+  assert inner.mjx_model.impl.value == "jax"
+  assert (inner.observation_size, inner.action_size) == (env.obs_dim, env.action_dim)
+
+  @jax.jit
+  def reset_and_step(key):
+    state = env.reset(key)
+    action = jnp.full((env.action_dim,), 0.1)
+    return state, env.step(state, action)
+
+  state, (nxt, transition, info) = reset_and_step(jax.random.PRNGKey(0))
+  assert transition.obs_tm1.shape == (env.obs_dim,)
+  assert bool(jnp.all(jnp.isfinite(transition.obs_t)))
+  assert bool(info.valid) and not bool(info.truncated)
+  assert int(nxt.t) == 1
+  np.testing.assert_array_equal(transition.obs_tm1, state.pipeline.obs)
+
+
+def test_unknown_task_lists_valid_ones():
+  with pytest.raises(ValueError, match=r"unknown task 'cartpole'; valid tasks: acrobot_swingup"):
+    task_spec("cartpole")
+
+
+@pytest.fixture(scope="module")
+def short_env():
+  return make_env("cartpole_balance", episode_length=3)
+
+
+def test_truncation_carries_true_last_observation_and_resets_fresh(short_env):
+  env = short_env
+  step = jax.jit(env.step)
+  state = env.reset(jax.random.PRNGKey(0))
+  first_obs = state.pipeline.obs
+  action = jnp.array([0.5])
+  for _ in range(2):
+    state, transition, info = step(state, action)
+    assert not bool(info.truncated)
+  stepped_obs = inner_step_obs(env, state, action)
+  state, transition, info = step(state, action)
+  assert bool(info.truncated) and bool(info.valid)
+  assert float(transition.discount_t) == 1.0  # a time limit is not a terminal
+  np.testing.assert_array_equal(transition.obs_t, stepped_obs)  # the true s', not a reset obs
+  assert int(state.t) == 0
+  assert not np.allclose(state.pipeline.obs, transition.obs_t)
+  # Each reset draws a fresh random initial state, not the cached first one.
+  assert not np.allclose(state.pipeline.obs, first_obs)
+  for _ in range(3):
+    state, _, info = step(state, action)
+  assert bool(info.truncated)
+  second_reset = state.pipeline.obs
+  assert not np.allclose(second_reset, first_obs)
+
+
+def inner_step_obs(env, state, action):
+  return load_playground("cartpole_balance").step(state.pipeline, action).obs
+
+
+def test_nan_physics_is_reset_counted_and_never_stored(short_env):
+  env = short_env
+  state = env.reset(jax.random.PRNGKey(1))
+  state, transition, info = jax.jit(env.step)(state, jnp.array([jnp.nan]))
+  assert bool(info.fault) and not bool(info.valid)
+  assert int(state.t) == 0 and bool(jnp.all(jnp.isfinite(state.pipeline.obs)))
+  buf = replay.init(4, env.obs_dim, env.action_dim)
+  after = replay.add(buf, transition, info.valid)
+  assert int(after.size) == 0 and int(after.pos) == 0
+  assert bool(jnp.all(after.obs_t == 0)) and bool(jnp.all(after.a_tm1 == 0))

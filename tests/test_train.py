@@ -1,0 +1,82 @@
+"""The jitted, vmapped training loop: seed independence, determinism, no recompilation."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .conftest import TINY
+
+
+def _train(compiled, seeds, chunks=3):
+  states = compiled.init(np.asarray(seeds, np.int32))
+  step, metrics = 0, []
+  from tapjax.train import advance
+
+  for _ in range(chunks):
+    states, m = advance(compiled, TINY, states, step)
+    step += TINY.chunk_steps
+    metrics.append(m)
+  return states, metrics
+
+
+def _seed(states, i):
+  return jax.tree.map(lambda x: x[i], states)
+
+
+def _max_abs_diff(a, b):
+  diffs = jax.tree.map(
+    lambda x, y: (
+      jnp.max(jnp.abs(x.astype(jnp.float32) - y.astype(jnp.float32)))
+      if x.size
+      else jnp.float32(0.0)
+    ),
+    a,
+    b,
+  )
+  return float(max(jax.tree.leaves(diffs)))
+
+
+def test_seed_inside_vmapped_run_matches_seed_alone(tiny_compiled):
+  """Seed 3 in a 4-seed run equals seed 3 trained alone (1 collect + 2 train chunks).
+
+  Tolerance: 1e-5 absolute over every leaf of the train state (params, targets, Adam moments,
+  replay buffer, env state, keys). Batched and unbatched XLA kernels may round differently;
+  in practice on CPU the difference is exactly 0 or a few ulps.
+  """
+  many, _ = _train(tiny_compiled, [0, 1, 2, 3])
+  alone, _ = _train(tiny_compiled, [3])
+  a, b = _seed(many, 3), _seed(alone, 0)
+  assert int(a.step) == int(b.step) == 3 * TINY.chunk_steps
+  np.testing.assert_array_equal(a.key, b.key)
+  assert _max_abs_diff(a, b) <= 1e-5
+  # ...and the seeds really are different runs.
+  assert _max_abs_diff(_seed(many, 0).agent.actor_params, a.agent.actor_params) > 1e-3
+
+
+def test_same_seed_twice_is_identical(tiny_compiled):
+  s1, m1 = _train(tiny_compiled, [5])
+  s2, m2 = _train(tiny_compiled, [5])
+  assert _max_abs_diff(s1, s2) == 0.0
+  np.testing.assert_array_equal(m1[-1]["critic_loss"], m2[-1]["critic_loss"])
+
+
+def test_second_chunk_does_not_recompile(tiny_compiled):
+  from tapjax.train import advance
+
+  states, _ = _train(tiny_compiled, [0, 1])  # compiles collect and train for 2 seeds
+  sizes = (tiny_compiled.train_chunk._cache_size(), tiny_compiled.collect_chunk._cache_size())
+  for k in range(3):
+    states, _ = advance(tiny_compiled, TINY, states, TINY.start_steps + k * TINY.chunk_steps)
+  assert (
+    tiny_compiled.train_chunk._cache_size(),
+    tiny_compiled.collect_chunk._cache_size(),
+  ) == sizes
+
+
+def test_learning_step_changes_params_and_fills_buffer(tiny_compiled):
+  states, metrics = _train(tiny_compiled, [0])
+  assert int(states.replay.size[0]) == 3 * TINY.chunk_steps
+  assert int(states.agent.updates[0]) == 2 * TINY.chunk_steps  # no updates during start steps
+  assert np.isnan(metrics[0]["critic_loss"]).all()  # collect chunk: no losses
+  assert np.isfinite(metrics[-1]["critic_loss"]).all()
+  assert np.isfinite(metrics[-1]["shaping_mean"]).all()
