@@ -56,23 +56,30 @@ def steps(directory: Path) -> list[int]:
     mngr.close()
 
 
+def _check_layout(item_dir: Path, step: int, abstract: dict, paths: list[str]) -> None:
+  """Compares stored leaf shapes with the expected ones before orbax reads any data."""
+  if not item_dir.exists():
+    raise TapjaxError(f"checkpoint {step} is missing or incomplete: no {item_dir}")
+  meta = ocp.StandardCheckpointer().metadata(item_dir)
+  stored = dict(getattr(meta, "item_metadata", meta))
+  for name in sorted(set(stored) | set(abstract)):
+    have = tuple(stored[name].shape) if name in stored else None
+    want = tuple(abstract[name].shape) if name in abstract else None
+    if have != want:
+      where = paths[int(name)] if int(name) < len(paths) else f"leaf {name}"
+      raise TapjaxError(
+        f"checkpoint {step} in {item_dir.parent.parent} does not match this run: {where} has "
+        f"shape {have}, expected {want} (different config, seeds or task?)"
+      )
+
+
 def restore(directory: Path, step: int, like: Any) -> Any:
   """Restores checkpoint ``step`` into the structure (and shapes) of ``like``."""
   leaves, paths = _flat(like)
   abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _payload(leaves))
   mngr = _manager(directory)
   try:
-    meta = mngr.item_metadata(step)
-    if meta is not None and hasattr(meta, "keys"):
-      for name, m in meta.items():
-        want = abstract.get(name)
-        shape = tuple(getattr(m, "shape", ()))
-        if want is None or tuple(want.shape) != shape:
-          where = paths[int(name)] if int(name) < len(paths) else name
-          raise TapjaxError(
-            f"checkpoint {step} in {directory} does not match this run: leaf {where} has "
-            f"shape {shape}, expected {None if want is None else tuple(want.shape)}"
-          )
+    _check_layout(Path(directory) / str(step) / "default", step, abstract, paths)
     restored = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
   except TapjaxError:
     raise

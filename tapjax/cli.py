@@ -11,12 +11,13 @@ import json
 import sys
 from pathlib import Path
 
-USAGE = """usage: tapjax {train,tasks} ...
+USAGE = """usage: tapjax {train,tasks,maze} ...
 
   tapjax train [--task T --algo A --shaping S --seeds N --steps K --out DIR ...]
                                   train (see `tapjax train --help` for every flag)
   tapjax train --resume RUN_DIR   continue a run from its last checkpoint
   tapjax tasks                    list tasks with observation/action sizes
+  tapjax maze --out DIR           the tabular maze study (paper Fig. 1), see --help
 """
 
 
@@ -86,12 +87,18 @@ def cmd_train(argv: list[str]) -> None:
   )
 
 
+def cmd_maze(argv: list[str]) -> None:
+  from tapjax.maze import maze_main
+
+  maze_main(argv)
+
+
 def main(argv: list[str] | None = None) -> None:
   argv = sys.argv[1:] if argv is None else argv
   if not argv or argv[0] in ("-h", "--help"):
     print(USAGE)
     raise SystemExit(0 if argv else 2)
-  commands = {"train": cmd_train, "tasks": cmd_tasks}
+  commands = {"train": cmd_train, "tasks": cmd_tasks, "maze": cmd_maze}
   if argv[0] not in commands:
     _fail(f"unknown command {argv[0]!r}; valid: {', '.join(commands)}")
   commands[argv[0]](argv[1:])

@@ -16,7 +16,7 @@ class TrainConfig:
   task: str = "cartpole_balance"
   """Task name, see `tapjax tasks`."""
   algo: str = "td3"
-  """Base algorithm: td3."""
+  """Base algorithm: td3 or d4pg."""
   shaping: str = "tap-self"
   """Shaping method: base (none) or tap-self (live target networks as potential)."""
   seeds: int = 1
@@ -50,10 +50,18 @@ class TrainConfig:
   policy_noise: float = 0.2
   """Std of the target policy smoothing noise."""
   noise_clip: float = 0.5
-  policy_freq: int = 2
-  """Actor and target updates happen every this many critic updates."""
+  policy_freq: int = 0
+  """Actor and target updates every this many critic updates; 0: the algo's own (TD3 2, D4PG 1)."""
   tap_critic: str = "min"
   """Target critic in TAP's potential: min (of the twins, as TD3's own target) or q1."""
+  v_min: float = -100.0
+  """D4PG: lowest atom of the return support; shaped returns Q - Phi can reach -1/(1-gamma)."""
+  v_max: float = 100.0
+  """D4PG: highest atom of the return support; DMC returns are at most 1/(1-gamma) = 100."""
+  num_atoms: int = 51
+  """D4PG: number of evenly spaced atoms of the categorical critic (paper Table 2: 51)."""
+  n_step: int = 1
+  """D4PG: n-step return length; only 1 until the replay buffer stores n-step transitions."""
   out: str | None = None
   """Run directory for config, CSVs, checkpoints and plot."""
   overwrite: bool = False
@@ -83,8 +91,19 @@ class TrainConfig:
     return cls(**data)
 
 
+DEFAULT_POLICY_FREQ = {"td3": 2, "d4pg": 1}
+
+
+def resolve(config: TrainConfig) -> TrainConfig:
+  """Fills the fields whose default depends on the algorithm (``policy_freq=0``)."""
+  if config.policy_freq == 0 and config.algo in DEFAULT_POLICY_FREQ:
+    return dataclasses.replace(config, policy_freq=DEFAULT_POLICY_FREQ[config.algo])
+  return config
+
+
 def validate(config: TrainConfig) -> None:
   """Raises a one-line ``TapjaxError`` naming the bad field and what is valid."""
+  config = resolve(config)
   from tapjax.agents import ALGOS
   from tapjax.envs import task_spec
   from tapjax.potentials import get_potential
@@ -131,6 +150,22 @@ def validate(config: TrainConfig) -> None:
     raise TapjaxError(f"--hidden must be positive layer widths, got {config.hidden}")
   if config.tap_critic not in ("min", "q1"):
     raise TapjaxError(f"--tap-critic must be 'min' or 'q1', got {config.tap_critic!r}")
+  if not isinstance(config.num_atoms, int) or config.num_atoms < 2:
+    raise TapjaxError(f"--num-atoms must be an integer >= 2, got {config.num_atoms!r}")
+  if not config.v_min < config.v_max:
+    raise TapjaxError(f"--v-min {config.v_min} must be below --v-max {config.v_max}")
+  if not isinstance(config.n_step, int) or config.n_step <= 0:
+    raise TapjaxError(f"--n-step must be a positive integer, got {config.n_step!r}")
+  if config.n_step > 1:
+    raise TapjaxError(
+      f"--n-step {config.n_step} is not yet supported (the replay buffer stores 1-step "
+      "transitions); use --n-step 1"
+    )
+  if config.algo == "d4pg" and config.policy_freq != 1:
+    raise TapjaxError(
+      f"--algo d4pg updates actor and targets after every critic update; pass --policy-freq 1 "
+      f"(got {config.policy_freq})"
+    )
   k = config.chunk_steps
   if k % config.policy_freq:
     raise TapjaxError(f"--chunk-steps {k} must be a multiple of --policy-freq {config.policy_freq}")

@@ -23,7 +23,7 @@ from flax import struct
 
 from tapjax import replay as replay_lib
 from tapjax.agents import make_agent
-from tapjax.config import TrainConfig, validate
+from tapjax.config import TrainConfig, resolve, validate
 from tapjax.envs import EnvState, make_env
 from tapjax.errors import TapjaxError
 from tapjax.evaluate import make_evaluate
@@ -31,15 +31,7 @@ from tapjax.networks import make_networks
 from tapjax.potentials import get_potential
 from tapjax.replay import ReplayState
 
-METRIC_KEYS = (
-  "critic_loss",
-  "actor_loss",
-  "q_mean",
-  "target_mean",
-  "shaping_mean",
-  "train_return",
-  "nan_resets",
-)
+LOOP_METRICS = ("train_return", "nan_resets")
 
 
 @struct.dataclass
@@ -68,12 +60,15 @@ class Trainer(NamedTuple):
 
 def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
   """Pure per-seed training functions for ``config`` (static: shapes, K, algo, shaping)."""
+  config = resolve(config)
   env = make_env(config.task, config.episode_length)
-  networks = make_networks(env.obs_dim, env.action_dim, config.hidden)
+  num_critics, critic_out = (1, config.num_atoms) if config.algo == "d4pg" else (2, 1)
+  networks = make_networks(env.obs_dim, env.action_dim, config.hidden, num_critics, critic_out)
   potential = get_potential(config.shaping)
   agent = make_agent(config, networks, potential)
   evaluate = make_evaluate(env, agent.act, config.eval_episodes)
   k = config.chunk_steps
+  metric_names = agent.metric_names + LOOP_METRICS
 
   def init(seed: chex.Array) -> TrainState:
     key = jax.random.PRNGKey(seed)
@@ -117,7 +112,7 @@ def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
 
     ts, infos = jax.lax.scan(body, ts, None, length=k)
     nan = jnp.full((), jnp.nan)
-    metrics = {name: nan for name in METRIC_KEYS}
+    metrics = {name: nan for name in metric_names}
     metrics.update(train_return=episode_stats(infos), nan_resets=ts.nan_resets)
     return ts, metrics
 
@@ -136,11 +131,13 @@ def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
         ts = ts.replace(agent=agent_state)
         critic_metrics.append(m)
         infos.append(info)
+      # Keys from every update are averaged; actor-step-only keys come from the last one.
       mean = {
         k_: jnp.mean(jnp.stack([m[k_] for m in critic_metrics]))
-        for k_ in ("critic_loss", "q_mean", "target_mean", "shaping_mean")
+        if all(k_ in m for m in critic_metrics)
+        else critic_metrics[-1][k_]
+        for k_ in critic_metrics[-1]
       }
-      mean["actor_loss"] = critic_metrics[-1]["actor_loss"]
       return ts, (mean, jax.tree.map(lambda *x: jnp.stack(x), *infos))
 
     ts, (metrics, infos) = jax.lax.scan(period, ts, None, length=k // config.policy_freq)
@@ -232,6 +229,7 @@ def run(config: TrainConfig, resume: bool = False, prior: Any = None) -> RunResu
   """Trains ``config.seeds`` seeds in one process; writes the run directory if ``config.out``."""
   from tapjax import checkpoint, plotting
 
+  config = resolve(config)
   validate(config)
   out = Path(config.out) if resume else _prepare_out(config)
   seeds = np.arange(config.seed, config.seed + config.seeds, dtype=np.int32)
@@ -276,7 +274,7 @@ def run(config: TrainConfig, resume: bool = False, prior: Any = None) -> RunResu
     m = jax.device_get(m)
     for i, s in enumerate(seeds):
       metrics_rows.append(
-        {"step": step, "seed": int(s), **{k: float(np.asarray(m[k])[i]) for k in METRIC_KEYS}}
+        {"step": step, "seed": int(s), **{k: float(np.asarray(v)[i]) for k, v in m.items()}}
       )
     if step % config.eval_every == 0 or step == config.steps:
       last_eval = do_eval(states, step)

@@ -43,7 +43,7 @@ def short_env():
 def test_truncation_carries_true_last_observation_and_resets_fresh(short_env):
   env = short_env
   step = jax.jit(env.step)
-  state = env.reset(jax.random.PRNGKey(0))
+  state = jax.jit(env.reset)(jax.random.PRNGKey(0))
   first_obs = state.pipeline.obs
   action = jnp.array([0.5])
   for _ in range(2):
@@ -66,12 +66,12 @@ def test_truncation_carries_true_last_observation_and_resets_fresh(short_env):
 
 
 def inner_step_obs(env, state, action):
-  return load_playground("cartpole_balance").step(state.pipeline, action).obs
+  return jax.jit(load_playground("cartpole_balance").step)(state.pipeline, action).obs
 
 
 def test_nan_physics_is_reset_counted_and_never_stored(short_env):
   env = short_env
-  state = env.reset(jax.random.PRNGKey(1))
+  state = jax.jit(env.reset)(jax.random.PRNGKey(1))
   state, transition, info = jax.jit(env.step)(state, jnp.array([jnp.nan]))
   assert bool(info.fault) and not bool(info.valid)
   assert int(state.t) == 0 and bool(jnp.all(jnp.isfinite(state.pipeline.obs)))

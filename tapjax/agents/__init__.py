@@ -3,7 +3,7 @@
 from tapjax.agents.base import Agent, TargetParams
 from tapjax.errors import TapjaxError
 
-ALGOS = ("td3",)
+ALGOS = ("td3", "d4pg")
 
 
 def make_agent(config, networks, potential) -> Agent:
@@ -12,6 +12,10 @@ def make_agent(config, networks, potential) -> Agent:
     from tapjax.agents import td3
 
     return td3.make_td3(config, networks, potential)
+  if config.algo == "d4pg":
+    from tapjax.agents import d4pg
+
+    return d4pg.make_d4pg(config, networks, potential)
   raise TapjaxError(f"unknown algo {config.algo!r}; valid: {', '.join(ALGOS)}")
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-import chex
 from flax import struct
 
 
@@ -23,16 +22,12 @@ class Agent(NamedTuple):
   act:    (actor_params, obs [obs_dim]) -> deterministic action [action_dim]
   value:  (TargetParams, obs [B, obs_dim]) -> [B], V(s) = Q(s, pi(s)) used as TAP potential
   update: (state, batch, potential_params, key, update_actor: static bool) -> (state, metrics)
+  metric_names: every key ``update`` may return; keys returned only when ``update_actor`` is
+    True (e.g. ``actor_loss``) are logged from the last update of each delayed-update period.
   """
 
   init: Any
   act: Any
   value: Any
   update: Any
-
-
-def metrics_template() -> dict[str, chex.Array]:
-  import jax.numpy as jnp
-
-  keys = ("critic_loss", "actor_loss", "q_mean", "shaping_mean", "target_mean")
-  return {k: jnp.zeros((), jnp.float32) for k in keys}
+  metric_names: tuple[str, ...]

@@ -141,4 +141,5 @@ def make_td3(config, networks, potential: Potential) -> Agent:
     state = state.replace(actor_params=actor_params, actor_opt=a_opt, target_params=target_params)
     return state, {**metrics, "actor_loss": a_loss}
 
-  return Agent(init=init, act=act, value=value, update=update)
+  names = ("critic_loss", "actor_loss", "q_mean", "target_mean", "shaping_mean")
+  return Agent(init=init, act=act, value=value, update=update, metric_names=names)

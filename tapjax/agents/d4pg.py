@@ -1,0 +1,239 @@
+"""D4PG (Barth-Maron et al., 2018) with a pluggable shaping potential, TAP paper Table 2.
+
+One critic outputs the logits of a categorical return distribution on ``num_atoms`` evenly spaced
+atoms ``z`` on [v_min, v_max]. The critic is trained by cross-entropy against the L2 (Cramer)
+projection of ``r' + discount * z`` onto ``z``, where the next-state distribution is the target
+critic's at (s', pi'(s')) and ``r'`` is the shaped reward (TAP paper Eqs. 2, 6, 7). The
+deterministic tanh actor follows the distributional policy gradient, i.e. it maximises the mean
+of the critic's distribution, E[Z(s, pi(s))].
+
+Choices, and why:
+
+* No target policy smoothing: D4PG bootstraps from pi'(s') itself, and Table 2 lists no policy
+  noise (its "noise clip" row has nothing to clip). ``config.policy_noise`` is unused here.
+* No delayed policy update: D4PG updates actor and targets after every critic update. The
+  trainer's ``update_actor`` flag is kept for the shared ``Agent`` interface, and
+  ``config.validate`` requires ``policy_freq == 1`` for D4PG, so every update is a full one.
+* TAP's potential is the mean of the target distribution, Phi(s) = E[Z'(s, pi'(s))]
+  (``value``). The shaped critic then learns Q - Phi (Eq. 9), which is negative where the
+  potential overestimates Q, so the default support is [-100, 100] (see ``TrainConfig.v_min``).
+* n-step returns: ``n_step_return`` is the target maths; the replay buffer stores 1-step
+  transitions only, so ``config.validate`` refuses ``n_step > 1`` for now.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from tapjax.agents.base import Agent, TargetParams
+from tapjax.envs import Transition
+from tapjax.potentials import Potential, shaping_reward, zero_phi
+
+
+@struct.dataclass
+class D4PGState:
+  actor_params: Any
+  critic_params: Any  # one distributional critic, on an ensemble axis of size 1
+  target_params: TargetParams
+  actor_opt: Any
+  critic_opt: Any
+  updates: chex.Array  # [] int32, critic updates done
+
+
+def categorical_l2_project(z_p: chex.Array, probs: chex.Array, z_q: chex.Array) -> chex.Array:
+  """Projects the categorical distribution (z_p, probs) onto the evenly spaced support z_q.
+
+  The L2 (Cramer) projection of Bellemare et al. (2017): an atom at x between support points
+  z_k <= x <= z_k+1 splits its mass linearly between them, (z_k+1 - x)/dz to z_k and
+  (x - z_k)/dz to z_k+1; an atom exactly on z_k gives it all its mass; atoms outside
+  [z_q[0], z_q[-1]] are first clipped onto the end atoms. Equal to ``rlax.categorical_l2_project``
+  for an evenly spaced z_q (``z_q`` must be, e.g. ``jnp.linspace``; this is not checked).
+  Working in atom-index units keeps the weights of each source atom summing to 1 exactly.
+
+  Shapes: z_p [n], probs [n], z_q [m] (m >= 2) -> [m].
+  """
+  chex.assert_rank([z_p, probs, z_q], 1)
+  chex.assert_equal_shape([z_p, probs])
+  m = z_q.shape[0]
+  dz = (z_q[-1] - z_q[0]) / (m - 1)
+  b = (jnp.clip(z_p, z_q[0], z_q[-1]) - z_q[0]) / dz  # [n], fractional atom index in [0, m-1]
+  w = jnp.clip(1.0 - jnp.abs(b[None, :] - jnp.arange(m, dtype=b.dtype)[:, None]), 0.0, 1.0)
+  return w @ probs  # [m]
+
+
+def clipped_mass(
+  z_p: chex.Array, probs: chex.Array, v_min: float, v_max: float
+) -> tuple[chex.Array, chex.Array]:
+  """Mass of (z_p, probs) strictly below v_min and strictly above v_max, before projection.
+
+  Shapes: z_p [n], probs [n] -> ([], []).
+  """
+  chex.assert_rank([z_p, probs], 1)
+  low = jnp.sum(jnp.where(z_p < v_min, probs, 0.0))
+  high = jnp.sum(jnp.where(z_p > v_max, probs, 0.0))
+  return low, high
+
+
+def d4pg_target(
+  r_t: chex.Array,
+  discount_t: chex.Array,
+  shaping_t: chex.Array,
+  probs_t: chex.Array,
+  z: chex.Array,
+) -> tuple[chex.Array, chex.Array, chex.Array]:
+  """Distributional target for one transition, TAP paper Eqs. (2), (7) with Z in place of Q.
+
+  The target distribution puts mass ``probs_t[j]`` at ``r_t + shaping_t + discount_t * z[j]``;
+  it is projected onto ``z``. ``discount_t`` includes gamma (gamma^n for n-step returns) and is
+  0 only at a true terminal; a time limit still bootstraps.
+
+  Shapes: r_t, discount_t, shaping_t []; probs_t [atoms]; z [atoms] ->
+  (target probs [atoms], clipped-low mass [], clipped-high mass []).
+  """
+  chex.assert_rank([r_t, discount_t, shaping_t, probs_t, z], [0, 0, 0, 1, 1])
+  z_p = r_t + shaping_t + discount_t * z
+  low, high = clipped_mass(z_p, probs_t, z[0], z[-1])
+  target = categorical_l2_project(z_p, probs_t, z)
+  return jax.lax.stop_gradient(target), low, high
+
+
+def n_step_return(
+  r_t: chex.Array, discount_t: chex.Array, gamma: float
+) -> tuple[chex.Array, chex.Array]:
+  """n-step return of one window of consecutive transitions and its bootstrap discount.
+
+  G = sum_k (prod_{j<k} gamma * d_j) r_k  and  Gamma = prod_k gamma * d_k, so a full window
+  bootstraps with gamma^n (not gamma) and a true terminal (d_k = 0) stops both the sum and the
+  bootstrap. The n-step target is then G + Gamma * z. With PBRS the per-step shaping terms
+  telescope: the n-step return of r + gamma d Phi' - Phi is G + Gamma Phi(s_n) - Phi(s_0),
+  i.e. ``shaping_reward(phi, p, obs_0, obs_n, Gamma)``. A window must not run past the end of
+  an episode (a truncation ends it early, with its own shorter n).
+
+  Shapes: r_t, discount_t [n] (d_k: 1 unless s_k+1 is a true terminal) -> ([], []).
+  """
+  chex.assert_rank([r_t, discount_t], 1)
+  chex.assert_equal_shape([r_t, discount_t])
+  step = gamma * discount_t
+  before = jnp.concatenate([jnp.ones((1,), step.dtype), jnp.cumprod(step)[:-1]])
+  return jnp.sum(before * r_t), jnp.prod(step)
+
+
+def make_d4pg(config, networks, potential: Potential) -> Agent:
+  """D4PG as a pure-function agent. ``config`` is a ``TrainConfig``; ``networks`` must have one
+  critic with ``config.num_atoms`` outputs (``make_networks(..., 1, config.num_atoms)``)."""
+  actor_opt = optax.adam(config.actor_lr)
+  critic_opt = optax.adam(config.critic_lr)
+  z = jnp.linspace(config.v_min, config.v_max, config.num_atoms, dtype=jnp.float32)  # [atoms]
+
+  def logits_fn(critic_params: Any, obs: chex.Array, action: chex.Array) -> chex.Array:
+    logits = networks.critic_member(critic_params, 0, obs, action)
+    chex.assert_shape(logits, (obs.shape[0], config.num_atoms))
+    return logits  # [B, atoms]
+
+  def mean_fn(logits: chex.Array) -> chex.Array:
+    return jax.nn.softmax(logits) @ z  # [B]
+
+  def init(key: chex.Array) -> D4PGState:
+    k_actor, k_critic = jax.random.split(key)
+    actor_params = networks.actor_init(k_actor)
+    critic_params = networks.critic_init(k_critic)
+    return D4PGState(
+      actor_params=actor_params,
+      critic_params=critic_params,
+      target_params=TargetParams(actor=actor_params, critic=critic_params),
+      actor_opt=actor_opt.init(actor_params),
+      critic_opt=critic_opt.init(critic_params),
+      updates=jnp.zeros((), jnp.int32),
+    )
+
+  def act(actor_params: Any, obs: chex.Array) -> chex.Array:
+    return networks.actor(actor_params, obs[None])[0]
+
+  def value(params: TargetParams, obs: chex.Array) -> chex.Array:
+    """V(s) = E[Z'(s, pi'(s))], the mean of the critic's distribution; TAP's Phi (Eq. 5)."""
+    return mean_fn(logits_fn(params.critic, obs, networks.actor(params.actor, obs)))
+
+  phi = value if potential.uses_agent_value else zero_phi
+
+  def update(
+    state: D4PGState, batch: Transition, potential_params: Any, key: chex.Array, update_actor: bool
+  ):
+    del key  # no target policy smoothing: nothing random in a D4PG update
+    chex.assert_rank([batch.obs_tm1, batch.a_tm1, batch.r_t, batch.discount_t], [2, 2, 1, 1])
+    # For n_step > 1 the batch would hold n-step returns and the product of the d_k, so the
+    # bootstrap discount is gamma^n (n_step_return); validate() keeps n_step == 1 for now.
+    discount_t = config.gamma**config.n_step * batch.discount_t
+    targets = state.target_params
+
+    if potential.name == "tap-self":
+      # Fused TAP-Self pass: with no target smoothing, the bootstrap distribution at
+      # (s_t, pi'(s_t)) is also Phi(s_t)'s, so one target pass over [s_t; s_tm1] gives the
+      # bootstrap distribution and both potentials.
+      b = batch.r_t.shape[0]
+      obs = jnp.concatenate([batch.obs_t, batch.obs_tm1])
+      logits = logits_fn(potential_params.critic, obs, networks.actor(potential_params.actor, obs))
+      probs = jax.nn.softmax(logits)
+      v = probs @ z
+      probs_t = probs[:b]
+      shaping_t = jax.lax.stop_gradient(discount_t * v[:b] - v[b:])  # Eq. (6)
+    else:
+      a_t = networks.actor(targets.actor, batch.obs_t)
+      probs_t = jax.nn.softmax(logits_fn(targets.critic, batch.obs_t, a_t))
+      if potential.name == "base":
+        shaping_t = jnp.zeros_like(batch.r_t)
+      else:
+        shaping_t = shaping_reward(phi, potential_params, batch.obs_tm1, batch.obs_t, discount_t)
+    target_probs, low, high = jax.vmap(d4pg_target, in_axes=(0, 0, 0, 0, None))(
+      batch.r_t, discount_t, shaping_t, probs_t, z
+    )
+    target_mean = batch.r_t + shaping_t + discount_t * (probs_t @ z)  # before projection
+
+    def critic_loss(critic_params):
+      logits = logits_fn(critic_params, batch.obs_tm1, batch.a_tm1)
+      ce = -jnp.sum(target_probs * jax.nn.log_softmax(logits), axis=-1)  # [B]
+      return jnp.mean(ce), logits
+
+    (c_loss, logits), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic_params)
+    c_updates, c_opt = critic_opt.update(c_grads, state.critic_opt, state.critic_params)
+    critic_params = optax.apply_updates(state.critic_params, c_updates)
+    state = state.replace(critic_params=critic_params, critic_opt=c_opt, updates=state.updates + 1)
+    metrics = {
+      "critic_loss": c_loss,
+      "q_mean": jnp.mean(mean_fn(logits)),
+      "shaping_mean": jnp.mean(shaping_t),
+      "target_mean": jnp.mean(jax.lax.stop_gradient(target_mean)),
+      "clipped_low": jnp.mean(low),
+      "clipped_high": jnp.mean(high),
+    }
+    if not update_actor:
+      return state, metrics
+
+    def actor_loss(actor_params):
+      a = networks.actor(actor_params, batch.obs_tm1)
+      return -jnp.mean(mean_fn(logits_fn(critic_params, batch.obs_tm1, a)))
+
+    a_loss, a_grads = jax.value_and_grad(actor_loss)(state.actor_params)
+    a_updates, a_opt = actor_opt.update(a_grads, state.actor_opt, state.actor_params)
+    actor_params = optax.apply_updates(state.actor_params, a_updates)
+    target_params = optax.incremental_update(
+      TargetParams(actor=actor_params, critic=critic_params), targets, config.tau
+    )
+    state = state.replace(actor_params=actor_params, actor_opt=a_opt, target_params=target_params)
+    return state, {**metrics, "actor_loss": a_loss}
+
+  names = (
+    "critic_loss",
+    "actor_loss",
+    "q_mean",
+    "target_mean",
+    "shaping_mean",
+    "clipped_low",
+    "clipped_high",
+  )
+  return Agent(init=init, act=act, value=value, update=update, metric_names=names)

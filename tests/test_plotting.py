@@ -1,0 +1,21 @@
+import numpy as np
+
+from tapjax.plotting import curve, learning_curve, mean_ci
+
+
+def test_mean_ci_is_the_t_interval():
+  mean, half = mean_ci(np.array([1.0, 2.0, 3.0]))
+  # t_{0.975, 2} = 4.3027; std = 1; n = 3
+  assert mean == 2.0
+  np.testing.assert_allclose(half, 4.302653 / np.sqrt(3), rtol=1e-5)
+  assert mean_ci(np.array([5.0])) == (5.0, 0.0)
+
+
+def test_curve_groups_by_step_and_plot_writes_png(tmp_path):
+  rows = [{"step": s, "seed": i, "return": float(s + i)} for s in (0, 10) for i in range(4)]
+  steps, mean, half = curve(rows)
+  np.testing.assert_array_equal(steps, [0, 10])
+  np.testing.assert_allclose(mean, [1.5, 11.5])
+  assert (half > 0).all()
+  learning_curve({"a": rows}, tmp_path / "c.png")
+  assert (tmp_path / "c.png").stat().st_size > 1000
