@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+import chex
+import jax
+import jax.numpy as jnp
+import optax
 from flax import struct
 
 
@@ -31,3 +35,45 @@ class Agent(NamedTuple):
   value: Any
   update: Any
   metric_names: tuple[str, ...]
+
+
+@struct.dataclass
+class ActorCriticState:
+  """Params, targets and optimizer states of a deterministic actor-critic (TD3, D4PG)."""
+
+  actor_params: Any
+  critic_params: Any  # critic ensemble stacked on a leading axis (TD3: 2, D4PG: 1)
+  target_params: TargetParams
+  actor_opt: Any
+  critic_opt: Any
+  updates: chex.Array  # [] int32, critic updates done
+
+
+def init_actor_critic(key: chex.Array, networks, actor_opt, critic_opt) -> ActorCriticState:
+  """Fresh networks; the targets start equal to them."""
+  k_actor, k_critic = jax.random.split(key)
+  actor_params = networks.actor_init(k_actor)
+  critic_params = networks.critic_init(k_critic)
+  return ActorCriticState(
+    actor_params=actor_params,
+    critic_params=critic_params,
+    target_params=TargetParams(actor=actor_params, critic=critic_params),
+    actor_opt=actor_opt.init(actor_params),
+    critic_opt=critic_opt.init(critic_params),
+    updates=jnp.zeros((), jnp.int32),
+  )
+
+
+def actor_and_target_step(
+  state: ActorCriticState, actor_loss: Any, actor_opt, tau: float
+) -> tuple[ActorCriticState, chex.Array]:
+  """One actor step on ``actor_loss(actor_params)``, then Polyak-averages both targets
+  towards the new actor and the (already updated) critic."""
+  loss, grads = jax.value_and_grad(actor_loss)(state.actor_params)
+  updates, opt_state = actor_opt.update(grads, state.actor_opt, state.actor_params)
+  actor_params = optax.apply_updates(state.actor_params, updates)
+  target_params = optax.incremental_update(
+    TargetParams(actor=actor_params, critic=state.critic_params), state.target_params, tau
+  )
+  state = state.replace(actor_params=actor_params, actor_opt=opt_state, target_params=target_params)
+  return state, loss

@@ -29,21 +29,16 @@ import chex
 import jax
 import jax.numpy as jnp
 import optax
-from flax import struct
 
-from tapjax.agents.base import Agent, TargetParams
+from tapjax.agents.base import (
+  ActorCriticState,
+  Agent,
+  TargetParams,
+  actor_and_target_step,
+  init_actor_critic,
+)
 from tapjax.envs import Transition
 from tapjax.potentials import Potential, shaping_reward, zero_phi
-
-
-@struct.dataclass
-class D4PGState:
-  actor_params: Any
-  critic_params: Any  # one distributional critic, on an ensemble axis of size 1
-  target_params: TargetParams
-  actor_opt: Any
-  critic_opt: Any
-  updates: chex.Array  # [] int32, critic updates done
 
 
 def categorical_l2_project(z_p: chex.Array, probs: chex.Array, z_q: chex.Array) -> chex.Array:
@@ -139,18 +134,8 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
   def mean_fn(logits: chex.Array) -> chex.Array:
     return jax.nn.softmax(logits) @ z  # [B]
 
-  def init(key: chex.Array) -> D4PGState:
-    k_actor, k_critic = jax.random.split(key)
-    actor_params = networks.actor_init(k_actor)
-    critic_params = networks.critic_init(k_critic)
-    return D4PGState(
-      actor_params=actor_params,
-      critic_params=critic_params,
-      target_params=TargetParams(actor=actor_params, critic=critic_params),
-      actor_opt=actor_opt.init(actor_params),
-      critic_opt=critic_opt.init(critic_params),
-      updates=jnp.zeros((), jnp.int32),
-    )
+  def init(key: chex.Array) -> ActorCriticState:
+    return init_actor_critic(key, networks, actor_opt, critic_opt)
 
   def act(actor_params: Any, obs: chex.Array) -> chex.Array:
     return networks.actor(actor_params, obs[None])[0]
@@ -162,7 +147,11 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
   phi = value if potential.uses_agent_value else zero_phi
 
   def update(
-    state: D4PGState, batch: Transition, potential_params: Any, key: chex.Array, update_actor: bool
+    state: ActorCriticState,
+    batch: Transition,
+    potential_params: Any,
+    key: chex.Array,
+    update_actor: bool,
   ):
     del key  # no target policy smoothing: nothing random in a D4PG update
     chex.assert_rank([batch.obs_tm1, batch.a_tm1, batch.r_t, batch.discount_t], [2, 2, 1, 1])
@@ -218,13 +207,7 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
       a = networks.actor(actor_params, batch.obs_tm1)
       return -jnp.mean(mean_fn(logits_fn(critic_params, batch.obs_tm1, a)))
 
-    a_loss, a_grads = jax.value_and_grad(actor_loss)(state.actor_params)
-    a_updates, a_opt = actor_opt.update(a_grads, state.actor_opt, state.actor_params)
-    actor_params = optax.apply_updates(state.actor_params, a_updates)
-    target_params = optax.incremental_update(
-      TargetParams(actor=actor_params, critic=critic_params), targets, config.tau
-    )
-    state = state.replace(actor_params=actor_params, actor_opt=a_opt, target_params=target_params)
+    state, a_loss = actor_and_target_step(state, actor_loss, actor_opt, config.tau)
     return state, {**metrics, "actor_loss": a_loss}
 
   names = (

@@ -12,21 +12,16 @@ import chex
 import jax
 import jax.numpy as jnp
 import optax
-from flax import struct
 
-from tapjax.agents.base import Agent, TargetParams
+from tapjax.agents.base import (
+  ActorCriticState,
+  Agent,
+  TargetParams,
+  actor_and_target_step,
+  init_actor_critic,
+)
 from tapjax.envs import Transition
 from tapjax.potentials import Potential, shaping_reward, zero_phi
-
-
-@struct.dataclass
-class TD3State:
-  actor_params: Any
-  critic_params: Any  # twin critics stacked on a leading axis of size 2
-  target_params: TargetParams
-  actor_opt: Any
-  critic_opt: Any
-  updates: chex.Array  # [] int32, critic updates done
 
 
 def td3_target(
@@ -50,18 +45,8 @@ def make_td3(config, networks, potential: Potential) -> Agent:
   actor_opt = optax.adam(config.actor_lr)
   critic_opt = optax.adam(config.critic_lr)
 
-  def init(key: chex.Array) -> TD3State:
-    k_actor, k_critic = jax.random.split(key)
-    actor_params = networks.actor_init(k_actor)
-    critic_params = networks.critic_init(k_critic)
-    return TD3State(
-      actor_params=actor_params,
-      critic_params=critic_params,
-      target_params=TargetParams(actor=actor_params, critic=critic_params),
-      actor_opt=actor_opt.init(actor_params),
-      critic_opt=critic_opt.init(critic_params),
-      updates=jnp.zeros((), jnp.int32),
-    )
+  def init(key: chex.Array) -> ActorCriticState:
+    return init_actor_critic(key, networks, actor_opt, critic_opt)
 
   def act(actor_params: Any, obs: chex.Array) -> chex.Array:
     return networks.actor(actor_params, obs[None])[0]
@@ -74,7 +59,11 @@ def make_td3(config, networks, potential: Potential) -> Agent:
   phi = value if potential.uses_agent_value else zero_phi
 
   def update(
-    state: TD3State, batch: Transition, potential_params: Any, key: chex.Array, update_actor: bool
+    state: ActorCriticState,
+    batch: Transition,
+    potential_params: Any,
+    key: chex.Array,
+    update_actor: bool,
   ):
     chex.assert_rank([batch.obs_tm1, batch.a_tm1, batch.r_t], [2, 2, 1])
     discount_t = config.gamma * batch.discount_t
@@ -132,13 +121,7 @@ def make_td3(config, networks, potential: Potential) -> Agent:
       a = networks.actor(actor_params, batch.obs_tm1)
       return -jnp.mean(networks.critic_member(critic_params, 0, batch.obs_tm1, a))
 
-    a_loss, a_grads = jax.value_and_grad(actor_loss)(state.actor_params)
-    a_updates, a_opt = actor_opt.update(a_grads, state.actor_opt, state.actor_params)
-    actor_params = optax.apply_updates(state.actor_params, a_updates)
-    target_params = optax.incremental_update(
-      TargetParams(actor=actor_params, critic=critic_params), targets, config.tau
-    )
-    state = state.replace(actor_params=actor_params, actor_opt=a_opt, target_params=target_params)
+    state, a_loss = actor_and_target_step(state, actor_loss, actor_opt, config.tau)
     return state, {**metrics, "actor_loss": a_loss}
 
   names = ("critic_loss", "actor_loss", "q_mean", "target_mean", "shaping_mean")
