@@ -64,6 +64,19 @@ def init_actor_critic(key: chex.Array, networks, actor_opt, critic_opt) -> Actor
   )
 
 
+def critic_step(
+  state: ActorCriticState, critic_loss: Any, critic_opt
+) -> tuple[ActorCriticState, chex.Array, Any]:
+  """One optimizer step on ``critic_loss(critic_params) -> (loss, aux)``; counts the update."""
+  (loss, aux), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic_params)
+  updates, opt_state = critic_opt.update(grads, state.critic_opt, state.critic_params)
+  critic_params = optax.apply_updates(state.critic_params, updates)
+  state = state.replace(
+    critic_params=critic_params, critic_opt=opt_state, updates=state.updates + 1
+  )
+  return state, loss, aux
+
+
 def actor_and_target_step(
   state: ActorCriticState, actor_loss: Any, actor_opt, tau: float
 ) -> tuple[ActorCriticState, chex.Array]:

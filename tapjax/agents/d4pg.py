@@ -35,6 +35,7 @@ from tapjax.agents.base import (
   Agent,
   TargetParams,
   actor_and_target_step,
+  critic_step,
   init_actor_critic,
 )
 from tapjax.envs import Transition
@@ -188,10 +189,8 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
       ce = -jnp.sum(target_probs * jax.nn.log_softmax(logits), axis=-1)  # [B]
       return jnp.mean(ce), logits
 
-    (c_loss, logits), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic_params)
-    c_updates, c_opt = critic_opt.update(c_grads, state.critic_opt, state.critic_params)
-    critic_params = optax.apply_updates(state.critic_params, c_updates)
-    state = state.replace(critic_params=critic_params, critic_opt=c_opt, updates=state.updates + 1)
+    state, c_loss, logits = critic_step(state, critic_loss, critic_opt)
+    critic_params = state.critic_params
     metrics = {
       "critic_loss": c_loss,
       "q_mean": jnp.mean(mean_fn(logits)),

@@ -18,6 +18,7 @@ from tapjax.agents.base import (
   Agent,
   TargetParams,
   actor_and_target_step,
+  critic_step,
   init_actor_critic,
 )
 from tapjax.envs import Transition
@@ -104,10 +105,8 @@ def make_td3(config, networks, potential: Potential) -> Agent:
       q = networks.critic(critic_params, batch.obs_tm1, batch.a_tm1)  # [2, B]
       return jnp.sum(jnp.mean(jnp.square(q - y[None]), axis=1)), q
 
-    (c_loss, q), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic_params)
-    c_updates, c_opt = critic_opt.update(c_grads, state.critic_opt, state.critic_params)
-    critic_params = optax.apply_updates(state.critic_params, c_updates)
-    state = state.replace(critic_params=critic_params, critic_opt=c_opt, updates=state.updates + 1)
+    state, c_loss, q = critic_step(state, critic_loss, critic_opt)
+    critic_params = state.critic_params
     metrics = {
       "critic_loss": c_loss,
       "q_mean": jnp.mean(q),
