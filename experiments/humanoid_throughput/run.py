@@ -24,6 +24,7 @@ HERE = Path(__file__).parent
 
 if __name__ == "__main__":
   parser = argparse.ArgumentParser()
+  parser.add_argument("--task", default="humanoid_walk")
   parser.add_argument("--seeds", type=int, default=10)
   parser.add_argument("--shaping", default="tap-self")
   parser.add_argument("--chunk-steps", type=int, default=100)
@@ -72,5 +73,5 @@ if __name__ == "__main__":
     "devices": str(jax.devices()),
   }
   print(json.dumps(result, indent=2))
-  out = HERE / f"results_{args.shaping}_{args.seeds}seeds.json"
+  out = HERE / f"results_{args.task}_{args.shaping}_{args.seeds}seeds.json"
   out.write_text(json.dumps(result, indent=2) + "\n")
