@@ -60,9 +60,9 @@ def cmd_train(argv: list[str]) -> None:
         f.name
         for f in dataclasses.fields(TrainConfig)
         if getattr(config, f.name) != getattr(saved, f.name)
-      } - {"progress", "steps"}
+      } - {"progress"}
       if changed:
-        _fail(f"--resume cannot change {sorted(changed)}; only --steps and --progress may differ")
+        _fail(f"--resume cannot change {sorted(changed)}; only --progress may differ")
       config = dataclasses.replace(config, out=resume)
     else:
       config = tyro.cli(

@@ -89,3 +89,25 @@ def test_tasks_lists_sizes(capsys):
   main(["tasks"])
   out = capsys.readouterr().out
   assert "humanoid_walk" in out and " 67   21" in out
+
+
+def _eval_rows(run_dir):
+  with (run_dir / "evals.csv").open() as f:
+    return [(r["step"], r["seed"], r["return"]) for r in csv.DictReader(f)]
+
+
+def test_resume_after_a_crash_matches_the_uninterrupted_run(tmp_path, capsys):
+  import shutil
+
+  full, cut = tmp_path / "full", tmp_path / "cut"
+  flags = [*TINY_FLAGS, "--checkpoint-every", "40", "--keep-checkpoints", "3"]
+  main(["train", *flags, "--out", str(full)])
+  shutil.copytree(full, cut)
+  # Simulate a crash after the step-40 checkpoint: the last checkpoint is lost, while the CSVs
+  # still hold the later rows, which resume must drop and recompute identically.
+  shutil.rmtree(cut / "checkpoints" / "80")
+  main(["train", "--resume", str(cut), "--no-progress"])
+  assert _eval_rows(cut) == _eval_rows(full)
+  with pytest.raises(SystemExit):
+    main(["train", "--resume", str(cut), "--steps", "120"])
+  assert "--resume cannot change ['steps']" in capsys.readouterr().err
