@@ -60,8 +60,11 @@ def _check_layout(item_dir: Path, step: int, abstract: dict, paths: list[str]) -
   """Compares stored leaf shapes with the expected ones before orbax reads any data."""
   if not item_dir.exists():
     raise TapjaxError(f"checkpoint {step} is missing or incomplete: no {item_dir}")
-  meta = ocp.StandardCheckpointer().metadata(item_dir)
-  stored = dict(getattr(meta, "item_metadata", meta))
+  meta = ocp.StandardCheckpointer().metadata(item_dir.absolute())  # orbax needs absolute paths
+  tree = getattr(meta, "item_metadata", meta)
+  if tree is None:
+    raise TapjaxError(f"checkpoint {step} in {item_dir.parent.parent} has no readable metadata")
+  stored = dict(tree)
   for name in sorted(set(stored) | set(abstract)):
     have = tuple(stored[name].shape) if name in stored else None
     want = tuple(abstract[name].shape) if name in abstract else None

@@ -1,5 +1,7 @@
 """Orbax checkpoint of the complete train state: a restored run continues bit-identically."""
 
+from pathlib import Path
+
 import jax
 import numpy as np
 import pytest
@@ -36,11 +38,14 @@ def test_resume_from_checkpoint_matches_uninterrupted(tiny_compiled, tmp_path):
   assert _leaves_equal(restored, ref)
 
 
-def test_missing_and_mismatched_checkpoints_are_clear_errors(tiny_compiled, tmp_path):
+def test_missing_and_mismatched_checkpoints_are_clear_errors(tiny_compiled, tmp_path, monkeypatch):
+  monkeypatch.chdir(tmp_path)  # relative paths, as users type them (orbax wants absolute ones)
   like = tiny_compiled.init(np.array([0], np.int32))
   with pytest.raises(TapjaxError, match="no checkpoint found in"):
-    checkpoint.restore_latest(tmp_path / "nothing", like)
-  checkpoint.save(tmp_path / "ckpt", 20, like)
+    checkpoint.restore_latest(Path("nothing"), like)
+  checkpoint.save(Path("ckpt"), 20, like)
+  restored, step = checkpoint.restore_latest(Path("ckpt"), like)
+  assert step == 20 and _leaves_equal(restored, like)
   other = tiny_compiled.init(np.array([0, 1], np.int32))  # 2 seeds: every shape differs
   with pytest.raises(TapjaxError, match="does not match this run"):
-    checkpoint.restore(tmp_path / "ckpt", 20, other)
+    checkpoint.restore(Path("ckpt"), 20, other)
