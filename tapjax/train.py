@@ -22,12 +22,11 @@ import numpy as np
 from flax import struct
 
 from tapjax import replay as replay_lib
-from tapjax.agents import make_agent
+from tapjax.agents import make_agent, make_agent_networks
 from tapjax.config import TrainConfig, resolve, validate
 from tapjax.envs import EnvState, make_env
 from tapjax.errors import TapjaxError
 from tapjax.evaluate import make_evaluate
-from tapjax.networks import make_networks
 from tapjax.potentials import get_potential
 from tapjax.replay import ReplayState
 
@@ -62,8 +61,7 @@ def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
   """Pure per-seed training functions for ``config`` (static: shapes, K, algo, shaping)."""
   config = resolve(config)
   env = make_env(config.task, config.episode_length)
-  num_critics, critic_out = (1, config.num_atoms) if config.algo == "d4pg" else (2, 1)
-  networks = make_networks(env.obs_dim, env.action_dim, config.hidden, num_critics, critic_out)
+  networks = make_agent_networks(config, env.obs_dim, env.action_dim)
   potential = get_potential(config.shaping)
   agent = make_agent(config, networks, potential)
   evaluate = make_evaluate(env, agent.act, config.eval_episodes)
