@@ -7,6 +7,7 @@ restore compare every leaf's shape with the expected state and say which one dif
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -30,11 +31,12 @@ def _flat(state: Any) -> tuple[list[Any], list[str]]:
 
 
 def _payload(leaves: list[Any]) -> dict[str, Any]:
-  return {f"{i:05d}": leaf for i, leaf in enumerate(leaves) if np.size(leaf) > 0}
+  return {f"{i:05d}": leaf for i, leaf in enumerate(leaves) if math.prod(np.shape(leaf)) > 0}
 
 
-def save(directory: Path, step: int, state: Any, keep: int = 2) -> None:
-  """Saves ``state`` as checkpoint ``step``; orbax writes to a temp dir and renames it."""
+def save(directory: Path, step: int, state: Any, keep: int | None = 2) -> None:
+  """Saves ``state`` as checkpoint ``step`` (keeping the last ``keep``, None: all); orbax
+  writes to a temp dir and renames it, so a crash mid-write leaves the last good one."""
   leaves, _ = _flat(state)
   mngr = _manager(directory, keep)
   try:

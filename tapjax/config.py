@@ -18,7 +18,8 @@ class TrainConfig:
   algo: str = "td3"
   """Base algorithm: td3 or d4pg."""
   shaping: str = "tap-self"
-  """Shaping method: base (none) or tap-self (live target networks as potential)."""
+  """Shaping method: base (none), tap-self (live target networks as potential), tap-same or
+  tap-cross (frozen target networks of the --prior run, same task / another task)."""
   seeds: int = 1
   """Number of seeds trained together in one process (vmapped)."""
   seed: int = 0
@@ -62,6 +63,15 @@ class TrainConfig:
   """D4PG: number of evenly spaced atoms of the categorical critic (paper Table 2: 51)."""
   n_step: int = 1
   """D4PG: n-step return length; only 1 until the replay buffer stores n-step transitions."""
+  prior: str | None = None
+  """tap-same/tap-cross: run directory whose saved target networks are the frozen potential."""
+  prior_step: int = 0
+  """Which saved step of the --prior run to use (0: its latest)."""
+  prior_seed: int = -1
+  """Prior seed index for every target seed; -1: target seed i uses prior seed (i+1) mod N."""
+  potential_every: int = 0
+  """Save the target networks (a prior for later runs) every this many steps (0: only at the
+  end); saves go to RUN_DIR/potentials/STEP and are all kept (about 1 MB per seed)."""
   out: str | None = None
   """Run directory for config, CSVs, checkpoints and plot."""
   overwrite: bool = False
@@ -111,7 +121,18 @@ def validate(config: TrainConfig) -> None:
   task_spec(config.task)
   if config.algo not in ALGOS:
     raise TapjaxError(f"unknown algo {config.algo!r}; valid: {', '.join(ALGOS)}")
-  get_potential(config.shaping)
+  potential = get_potential(config.shaping)
+  if potential.needs_prior and not config.prior:
+    raise TapjaxError(
+      f"--shaping {config.shaping} needs --prior RUN_DIR (a run whose saved target networks "
+      "are the potential)"
+    )
+  if config.prior and not potential.needs_prior:
+    raise TapjaxError(
+      f"--prior is only used by --shaping tap-same or tap-cross, not {config.shaping!r}"
+    )
+  if config.prior_seed < -1:
+    raise TapjaxError(f"--prior-seed must be -1 or a seed index >= 0, got {config.prior_seed}")
   positive = (
     "seeds",
     "steps",
@@ -128,7 +149,7 @@ def validate(config: TrainConfig) -> None:
     value = getattr(config, name)
     if not isinstance(value, int) or value <= 0:
       raise TapjaxError(f"--{name.replace('_', '-')} must be a positive integer, got {value!r}")
-  for name in ("start_steps", "checkpoint_every", "seed"):
+  for name in ("start_steps", "checkpoint_every", "seed", "prior_step", "potential_every"):
     if getattr(config, name) < 0:
       raise TapjaxError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(config, name)}")
   if config.batch_size > config.buffer_size:
@@ -169,7 +190,7 @@ def validate(config: TrainConfig) -> None:
   k = config.chunk_steps
   if k % config.policy_freq:
     raise TapjaxError(f"--chunk-steps {k} must be a multiple of --policy-freq {config.policy_freq}")
-  for name in ("steps", "start_steps", "eval_every", "checkpoint_every"):
+  for name in ("steps", "start_steps", "eval_every", "checkpoint_every", "potential_every"):
     if getattr(config, name) % k:
       raise TapjaxError(
         f"--{name.replace('_', '-')} {getattr(config, name)} must be a multiple of "

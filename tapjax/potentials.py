@@ -9,10 +9,12 @@ and the shaped reward is ``r_t + rbar_t`` (Eq. 7). Which params ``p`` a potentia
 
 * ``base``     -- no shaping: phi is exactly zero.
 * ``tap-self`` -- the agent's live target networks: phi(s) = Q_theta'(s, pi_phi'(s)) (Eq. 5).
+* ``tap-same`` / ``tap-cross`` -- the frozen target networks of another run on the same task /
+  on another task with equal observation and action sizes (Sec. 5), restored by
+  ``tapjax.priors``; phi is the prior run's own value function V_prior(s), and ``select``
+  returns the frozen pytree carried in the train state, never updated.
 
-A frozen prior (``tap-same``/``tap-cross``, restored from another run) is the same ``phi`` with
-``select`` returning the frozen pytree carried in the train state. Adding a method is one
-``Potential`` plus a registry line.
+Adding a method is one ``Potential`` plus a registry line.
 """
 
 from __future__ import annotations
@@ -31,11 +33,15 @@ class Potential(NamedTuple):
 
   select: (agent_state, frozen_params) -> potential params used for this update.
   uses_agent_value: True if phi is the agent's state value V(p, obs) = Q_p(obs, pi_p(obs)).
+  phi: otherwise the potential function (params, obs [B, obs_dim]) -> [B]; None is zero.
+  needs_prior: True if the frozen params come from another run (``--prior``).
   """
 
   name: str
   select: Any
   uses_agent_value: bool
+  phi: Any = None
+  needs_prior: bool = False
 
 
 def zero_phi(params: Any, obs: chex.Array) -> chex.Array:
@@ -49,7 +55,21 @@ POTENTIALS: dict[str, Potential] = {
   "tap-self": Potential(
     "tap-self", select=lambda agent, frozen: agent.target_params, uses_agent_value=True
   ),
+  # phi is the prior run's value function, filled in when the prior is loaded.
+  "tap-same": Potential(
+    "tap-same", select=lambda agent, frozen: frozen, uses_agent_value=False, needs_prior=True
+  ),
+  "tap-cross": Potential(
+    "tap-cross", select=lambda agent, frozen: frozen, uses_agent_value=False, needs_prior=True
+  ),
 }
+
+
+def potential_phi(potential: Potential, agent_value: Any) -> Any:
+  """The phi an agent shapes with: its own ``value``, the potential's own phi, or zero."""
+  if potential.uses_agent_value:
+    return agent_value
+  return potential.phi if potential.phi is not None else zero_phi
 
 
 def get_potential(name: str) -> Potential:

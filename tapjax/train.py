@@ -28,6 +28,7 @@ from tapjax.envs import EnvState, make_env
 from tapjax.errors import TapjaxError
 from tapjax.evaluate import make_evaluate
 from tapjax.potentials import get_potential
+from tapjax.priors import POTENTIALS_DIR, Prior, load_prior, save_potential
 from tapjax.replay import ReplayState
 
 LOOP_METRICS = ("train_return", "nan_resets")
@@ -57,25 +58,33 @@ class Trainer(NamedTuple):
   networks: Any
 
 
-def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
-  """Pure per-seed training functions for ``config`` (static: shapes, K, algo, shaping)."""
+def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
+  """Pure per-seed training functions for ``config`` (static: shapes, K, algo, shaping).
+
+  ``prior`` (TAP-Same/Cross, from ``tapjax.priors.load_prior``) supplies the frozen potential's
+  function; its params enter through ``init(seed, prior_params)``, one slice per seed.
+  """
   config = resolve(config)
   env = make_env(config.task, config.episode_length)
   networks = make_agent_networks(config, env.obs_dim, env.action_dim)
   potential = get_potential(config.shaping)
+  if potential.needs_prior:
+    if prior is None:
+      raise TapjaxError(f"--shaping {config.shaping} needs a prior (tapjax.priors.load_prior)")
+    potential = potential._replace(phi=prior.phi)
   agent = make_agent(config, networks, potential)
   evaluate = make_evaluate(env, agent.act, config.eval_episodes)
   k = config.chunk_steps
   metric_names = agent.metric_names + LOOP_METRICS
 
-  def init(seed: chex.Array) -> TrainState:
+  def init(seed: chex.Array, prior_params: Any = None) -> TrainState:
     key = jax.random.PRNGKey(seed)
     key, k_agent, k_env = jax.random.split(key, 3)
     return TrainState(
       agent=agent.init(k_agent),
       replay=replay_lib.init(config.capacity, env.obs_dim, env.action_dim),
       env=env.reset(k_env),
-      prior=prior,
+      prior=prior_params,
       key=key,
       seed=jnp.asarray(seed, jnp.int32),
       step=jnp.zeros((), jnp.int32),
@@ -223,19 +232,20 @@ def _read_csv(path: Path) -> list[dict[str, Any]]:
   return [{k: (int(v) if k in ("step", "seed") else conv(v)) for k, v in r.items()} for r in rows]
 
 
-def run(config: TrainConfig, resume: bool = False, prior: Any = None) -> RunResult:
+def run(config: TrainConfig, resume: bool = False) -> RunResult:
   """Trains ``config.seeds`` seeds in one process; writes the run directory if ``config.out``."""
   from tapjax import checkpoint, plotting
 
   config = resolve(config)
   validate(config)
+  prior = load_prior(config) if get_potential(config.shaping).needs_prior else None
   out = Path(config.out) if resume else _prepare_out(config)
   seeds = np.arange(config.seed, config.seed + config.seeds, dtype=np.int32)
   trainer = make_trainer(config, prior)
   compiled = compile_trainer(trainer)
 
   t_start = time.perf_counter()
-  states = compiled.init(seeds)
+  states = compiled.init(seeds, None if prior is None else prior.params)
   evals: list[dict[str, Any]] = []
   metrics_rows: list[dict[str, Any]] = []
   wall_offset = 0.0
@@ -284,6 +294,8 @@ def run(config: TrainConfig, resume: bool = False, prior: Any = None) -> RunResu
     if out is not None and config.checkpoint_every and step % config.checkpoint_every == 0:
       _write_csv(out / "metrics.csv", metrics_rows)
       checkpoint.save(out / "checkpoints", step, states, config.keep_checkpoints)
+    if out is not None and config.potential_every and step % config.potential_every == 0:
+      save_potential(out, step, states.agent.target_params)
     if bar is not None:
       bar.update(config.chunk_steps)
       bar.set_postfix(eval=f"{last_eval:.1f}")
@@ -293,7 +305,10 @@ def run(config: TrainConfig, resume: bool = False, prior: Any = None) -> RunResu
   if out is not None:
     _write_csv(out / "evals.csv", evals)
     _write_csv(out / "metrics.csv", metrics_rows)
-    checkpoint.save(out / "checkpoints", step, states, config.keep_checkpoints)
+    if step not in checkpoint.steps(out / "checkpoints"):
+      checkpoint.save(out / "checkpoints", step, states, config.keep_checkpoints)
+    if step not in checkpoint.steps(out / POTENTIALS_DIR):
+      save_potential(out, step, states.agent.target_params)
     plotting.learning_curve(
       {config.shaping: evals},
       out / "learning_curve.png",

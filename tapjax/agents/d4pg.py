@@ -39,7 +39,7 @@ from tapjax.agents.base import (
   init_actor_critic,
 )
 from tapjax.envs import Transition
-from tapjax.potentials import Potential, shaping_reward, zero_phi
+from tapjax.potentials import Potential, potential_phi, shaping_reward
 
 
 def categorical_l2_project(z_p: chex.Array, probs: chex.Array, z_q: chex.Array) -> chex.Array:
@@ -145,7 +145,7 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
     """V(s) = E[Z'(s, pi'(s))], the mean of the critic's distribution; TAP's Phi (Eq. 5)."""
     return mean_fn(logits_fn(params.critic, obs, networks.actor(params.actor, obs)))
 
-  phi = value if potential.uses_agent_value else zero_phi
+  phi = potential_phi(potential, value)
 
   def update(
     state: ActorCriticState,

@@ -22,7 +22,7 @@ from tapjax.agents.base import (
   init_actor_critic,
 )
 from tapjax.envs import Transition
-from tapjax.potentials import Potential, shaping_reward, zero_phi
+from tapjax.potentials import Potential, potential_phi, shaping_reward
 
 
 def td3_target(
@@ -57,7 +57,7 @@ def make_td3(config, networks, potential: Potential) -> Agent:
     q = networks.critic(params.critic, obs, networks.actor(params.actor, obs))
     return q[0] if config.tap_critic == "q1" else jnp.min(q, axis=0)
 
-  phi = value if potential.uses_agent_value else zero_phi
+  phi = potential_phi(potential, value)
 
   def update(
     state: ActorCriticState,

@@ -1,0 +1,145 @@
+"""Frozen priors for TAP-Same and TAP-Cross (paper Sec. 5): another run's target networks.
+
+A run saves its target networks (the params TAP's potential needs) under ``RUN/potentials/STEP``
+every ``--potential-every`` steps and at its end. A later run restores them as a
+frozen pytree and shapes with ``phi(prior_params, obs) = V_prior(obs)``, evaluated with the
+prior run's own networks as its ``config.json`` records them (algo, widths, critic), so a prior
+needs only the target task's observation and action sizes. Runs made before potential saves
+existed are read from their full checkpoints instead.
+
+Which prior seed shapes which target seed is explicit: by default target seed ``i`` (the i-th
+seed of the run) uses prior seed ``(i + 1) mod N`` of the N prior seeds, so no seed is shaped
+by its own history when a run is its own prior's continuation; ``--prior-seed k`` uses prior
+seed k for every target seed.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+
+from tapjax import checkpoint
+from tapjax.config import TrainConfig, resolve
+from tapjax.errors import TapjaxError
+
+POTENTIALS_DIR = "potentials"
+
+
+class Prior(NamedTuple):
+  """A restored prior: its run's config, the step it was saved at, its potential function and
+  its target params per *target* seed (leading axis = the target run's seeds)."""
+
+  config: TrainConfig
+  step: int
+  phi: Any  # (TargetParams, obs [B, obs_dim]) -> [B]
+  params: Any  # TargetParams, leaves [seeds, ...]
+  prior_seeds: tuple[int, ...]  # prior seed index used by each target seed
+
+
+def save_potential(run_dir: Path, step: int, target_params: Any) -> None:
+  """Saves the target networks (all seeds) of a run at ``step``; all such saves are kept."""
+  tree = {"actor": target_params.actor, "critic": target_params.critic}
+  checkpoint.save(Path(run_dir) / POTENTIALS_DIR, step, tree, keep=None)
+
+
+def seed_map(num_seeds: int, num_prior_seeds: int, prior_seed: int) -> tuple[int, ...]:
+  """Prior seed index for each target seed: ``(i + 1) mod N``, or ``prior_seed`` for all."""
+  if prior_seed >= 0:
+    if prior_seed >= num_prior_seeds:
+      raise TapjaxError(
+        f"--prior-seed {prior_seed} is out of range: the prior has {num_prior_seeds} seeds "
+        f"(valid: 0..{num_prior_seeds - 1}, or -1 for seed i <- (i + 1) mod {num_prior_seeds})"
+      )
+    return (prior_seed,) * num_seeds
+  return tuple((i + 1) % num_prior_seeds for i in range(num_seeds))
+
+
+def _prior_config(config: TrainConfig) -> tuple[Path, TrainConfig]:
+  run_dir = Path(config.prior)
+  path = run_dir / "config.json"
+  if not path.exists():
+    raise TapjaxError(f"--prior {run_dir}: no config.json there (not a tapjax run directory)")
+  try:
+    prior = resolve(TrainConfig.from_dict(json.loads(path.read_text())))
+  except (json.JSONDecodeError, TypeError) as e:
+    raise TapjaxError(f"--prior {run_dir}: config.json is unreadable ({e})") from e
+  return run_dir, prior
+
+
+def check_compatible(config: TrainConfig, prior: TrainConfig) -> None:
+  """Refuses a prior whose task differs in observation/action size (the paper's stated
+  limitation), and a TAP-Same prior from another task or a TAP-Cross one from the same task."""
+  from tapjax.envs import task_spec
+
+  want, have = task_spec(config.task), task_spec(prior.task)
+  if (want.obs_dim, want.action_dim) != (have.obs_dim, have.action_dim):
+    raise TapjaxError(
+      f"--prior {config.prior} was trained on {prior.task} (obs {have.obs_dim}, action "
+      f"{have.action_dim}) but {config.task} has obs {want.obs_dim}, action {want.action_dim}; "
+      "a prior needs equal observation and action sizes"
+    )
+  if config.shaping == "tap-same" and prior.task != config.task:
+    raise TapjaxError(
+      f"--shaping tap-same needs a prior on the same task, but --prior {config.prior} is a "
+      f"{prior.task} run and this run is {config.task}; use --shaping tap-cross"
+    )
+  if config.shaping == "tap-cross" and prior.task == config.task:
+    raise TapjaxError(
+      f"--shaping tap-cross needs a prior from another task, but --prior {config.prior} is "
+      f"also a {config.task} run; use --shaping tap-same"
+    )
+
+
+def _prior_agent(prior: TrainConfig):
+  from tapjax.agents import make_agent, make_agent_networks
+  from tapjax.envs import task_spec
+  from tapjax.potentials import get_potential
+
+  spec = task_spec(prior.task)
+  networks = make_agent_networks(prior, spec.obs_dim, spec.action_dim)
+  return make_agent(prior, networks, get_potential("base"))
+
+
+def _restore_targets(run_dir: Path, prior: TrainConfig, step: int) -> tuple[Any, int]:
+  """Target params [prior seeds, ...] at ``step`` (0: the latest), from ``potentials/`` or,
+  for runs without potential saves, from the full checkpoints."""
+  agent = _prior_agent(prior)
+  keys = jax.random.split(jax.random.PRNGKey(0), prior.seeds)
+  targets_like = jax.eval_shape(jax.vmap(agent.init), keys).target_params
+  pot_dir, ckpt_dir = run_dir / POTENTIALS_DIR, run_dir / "checkpoints"
+  saved = checkpoint.steps(pot_dir)
+  if saved and (step == 0 or step in saved):
+    step = step or saved[-1]
+    like = {"actor": targets_like.actor, "critic": targets_like.critic}
+    tree = checkpoint.restore(pot_dir, step, like)
+    return type(targets_like)(actor=tree["actor"], critic=tree["critic"]), step
+  in_ckpt = checkpoint.steps(ckpt_dir)
+  if step == 0 and in_ckpt or step in in_ckpt:
+    from tapjax.train import make_trainer
+
+    step = step or in_ckpt[-1]
+    trainer = make_trainer(prior)
+    seeds = np.arange(prior.seed, prior.seed + prior.seeds, dtype=np.int32)
+    states = checkpoint.restore(ckpt_dir, step, jax.eval_shape(jax.vmap(trainer.init), seeds))
+    return states.agent.target_params, step
+  available = sorted(set(saved) | set(in_ckpt))
+  raise TapjaxError(
+    f"--prior {run_dir} has no saved potential at step {step}; available steps: "
+    + (", ".join(map(str, available)) if available else "none (no potentials/ or checkpoints/)")
+  )
+
+
+def load_prior(config: TrainConfig) -> Prior:
+  """Restores the frozen prior named by ``config.prior`` for each of ``config.seeds`` seeds.
+  Every check runs before anything is compiled."""
+  run_dir, prior = _prior_config(config)
+  check_compatible(config, prior)
+  prior_seeds = seed_map(config.seeds, prior.seeds, config.prior_seed)
+  targets, step = _restore_targets(run_dir, prior, config.prior_step)
+  index = np.asarray(prior_seeds)
+  params = jax.tree.map(lambda x: np.asarray(x)[index], targets)
+  return Prior(prior, step, _prior_agent(prior).value, params, prior_seeds)

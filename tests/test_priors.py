@@ -1,0 +1,112 @@
+"""TAP-Same / TAP-Cross: frozen priors restored from another run's saved target networks."""
+
+import dataclasses
+import shutil
+
+import jax
+import numpy as np
+import pytest
+
+from tapjax import checkpoint
+from tapjax.errors import TapjaxError
+from tapjax.priors import POTENTIALS_DIR, load_prior
+from tapjax.train import run
+
+from .conftest import tiny
+
+
+def _equal(a, b):
+  la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+  return len(la) == len(lb) and all(np.array_equal(x, y) for x, y in zip(la, lb, strict=True))
+
+
+@pytest.fixture(scope="module")
+def prior_run(tmp_path_factory):
+  """A finished 2-seed TAP-Self run with target networks saved at steps 40 and 80."""
+  out = tmp_path_factory.mktemp("prior") / "run"
+  result = run(tiny(seeds=2, potential_every=40, out=str(out)))
+  return out, result
+
+
+def _slice(tree, i):
+  return jax.tree.map(lambda x: np.asarray(x)[i], tree)
+
+
+def _same(prior_dir, **overrides):
+  return tiny(shaping="tap-same", seeds=3, prior=str(prior_dir), **overrides)
+
+
+def test_potentials_are_saved_at_the_interval(prior_run):
+  out, result = prior_run
+  assert checkpoint.steps(out / POTENTIALS_DIR) == [40, 80]
+  latest = load_prior(_same(out, prior_seed=0))
+  assert latest.step == 80
+  final = _slice(result.states.agent.target_params, 0)
+  assert _equal(_slice(latest.params, 0), final)
+  early = load_prior(_same(out, prior_seed=0, prior_step=40))
+  assert not _equal(early.params, latest.params)  # priors of different stages differ
+
+
+def test_tap_same_trains_with_a_frozen_prior_mapped_seed_i_to_i_plus_1(prior_run, tmp_path):
+  out, _ = prior_run
+  config = _same(out, prior_step=40, out=str(tmp_path / "same"))
+  prior = load_prior(config)
+  assert prior.prior_seeds == (1, 0, 1)  # target seed i <- prior seed (i + 1) mod 2
+  # Slices 0, 1, 2 are the prior's seeds 1, 0, 1: compare with --prior-seed picks.
+  for i, k in enumerate((1, 0, 1)):
+    one = load_prior(dataclasses.replace(config, prior_seed=k))
+    assert _equal(_slice(prior.params, i), _slice(one.params, 0))
+
+  result = run(config)
+  assert _equal(result.states.prior, prior.params)  # bit-identical after training: frozen
+  shaping = [r["shaping_mean"] for r in result.metrics if np.isfinite(r["shaping_mean"])]
+  assert shaping and all(np.isfinite(shaping)) and any(s != 0.0 for s in shaping)
+  assert checkpoint.steps(tmp_path / "same" / POTENTIALS_DIR) == [80]  # its own, at the end
+
+
+def test_prior_without_potential_saves_is_read_from_its_checkpoint(prior_run, tmp_path):
+  out, result = prior_run
+  old = tmp_path / "old"
+  shutil.copytree(out, old)
+  shutil.rmtree(old / POTENTIALS_DIR)  # as written before potential saves existed
+  prior = load_prior(_same(old, prior_seed=1))
+  assert prior.step == 80
+  final = _slice(result.states.agent.target_params, 1)
+  assert _equal(_slice(prior.params, 0), final)
+
+
+def test_bad_priors_are_clear_errors_before_any_compile(prior_run, tmp_path):
+  out, _ = prior_run
+  cases = [
+    (
+      tiny(shaping="tap-cross", task="pendulum_swingup", prior=str(out)),
+      "was trained on cartpole_balance (obs 5, action 1) but pendulum_swingup has obs 3, action 1",
+    ),
+    (tiny(shaping="tap-same", task="cartpole_swingup", prior=str(out)), "use --shaping tap-cross"),
+    (tiny(shaping="tap-cross", prior=str(out)), "use --shaping tap-same"),
+    (_same(tmp_path / "nowhere"), "no config.json there"),
+    (_same(out, prior_step=60), "no saved potential at step 60; available steps: 40, 80"),
+    (_same(out, prior_seed=2), "--prior-seed 2 is out of range: the prior has 2 seeds"),
+  ]
+  for config, message in cases:
+    with pytest.raises(TapjaxError, match=message.replace("(", r"\(").replace(")", r"\)")):
+      run(config)
+  corrupt = tmp_path / "corrupt"
+  shutil.copytree(out, corrupt)
+  for f in (corrupt / POTENTIALS_DIR / "80").rglob("*"):
+    if f.is_file():
+      f.write_bytes(b"garbage")
+  with pytest.raises(TapjaxError, match=r"checkpoint 80 .*corrupt/potentials"):
+    load_prior(_same(corrupt))
+
+
+@pytest.mark.parametrize(
+  "overrides,message",
+  [
+    ({"shaping": "tap-same"}, "--shaping tap-same needs --prior RUN_DIR"),
+    ({"shaping": "base", "prior": "somewhere"}, "--prior is only used by --shaping tap-same"),
+  ],
+)
+def test_prior_flags_are_validated(overrides, message):
+  with pytest.raises(TapjaxError, match=message):
+    run(tiny(**overrides))
