@@ -40,7 +40,7 @@ def cmd_train(argv: list[str]) -> None:
   import tyro
 
   from tapjax.config import TrainConfig
-  from tapjax.errors import TapjaxError
+  from tapjax.errors import Interrupted, TapjaxError
 
   resume = None
   if "--resume" in argv:
@@ -80,6 +80,9 @@ def cmd_train(argv: list[str]) -> None:
     result = run(config, resume=resume is not None)
   except TapjaxError as e:
     _fail(str(e))
+  except Interrupted as e:
+    print(f"tapjax: {e}", file=sys.stderr)
+    raise SystemExit(128 + e.signum) from None
   final = [r["return"] for r in result.evals if r["step"] == max(x["step"] for x in result.evals)]
   print(
     f"final eval return: mean {sum(final) / len(final):.1f} over {len(final)} seeds"

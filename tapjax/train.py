@@ -11,6 +11,8 @@ import csv
 import json
 import os
 import shutil
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -25,13 +27,19 @@ from tapjax import replay as replay_lib
 from tapjax.agents import make_agent, make_agent_networks
 from tapjax.config import TrainConfig, resolve, validate
 from tapjax.envs import EnvState, make_env
-from tapjax.errors import TapjaxError
+from tapjax.errors import Interrupted, TapjaxError
 from tapjax.evaluate import make_evaluate
 from tapjax.potentials import get_potential
 from tapjax.priors import POTENTIALS_DIR, Prior, load_prior, save_potential
 from tapjax.replay import ReplayState
 
 LOOP_METRICS = ("train_return", "nan_resets")
+
+
+def all_finite(tree: Any) -> chex.Array:
+  """True if every floating-point leaf of ``tree`` is finite (no NaN or inf)."""
+  leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+  return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
 @struct.dataclass
@@ -121,6 +129,7 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
     nan = jnp.full((), jnp.nan)
     metrics = {name: nan for name in metric_names}
     metrics.update(train_return=episode_stats(infos), nan_resets=ts.nan_resets)
+    metrics["finite"] = jnp.ones((), bool)  # no updates: nothing can diverge
     return ts, metrics
 
   def train_chunk(ts: TrainState):
@@ -150,6 +159,10 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
     ts, (metrics, infos) = jax.lax.scan(period, ts, None, length=k // config.policy_freq)
     metrics = jax.tree.map(jnp.mean, metrics)
     metrics.update(train_return=episode_stats(infos), nan_resets=ts.nan_resets)
+    # Checked by the driver at the chunk boundary: a seed whose losses or params (targets and
+    # optimizer states included) went non-finite must stop the run, not train on silently.
+    losses = [v for name, v in metrics.items() if name in agent.metric_names]
+    metrics["finite"] = all_finite((ts.agent, losses))
     return ts, metrics
 
   def evaluate_state(ts: TrainState):
@@ -232,6 +245,58 @@ def _read_csv(path: Path) -> list[dict[str, Any]]:
   return [{k: (int(v) if k in ("step", "seed") else conv(v)) for k, v in r.items()} for r in rows]
 
 
+class _StopOnSignal:
+  """Turns the first SIGINT/SIGTERM into a flag the loop reads at the next chunk boundary (a
+  jitted chunk cannot be cut short); a second signal interrupts at once."""
+
+  def __init__(self):
+    self.signum: int | None = None
+    self._old = {}
+    if threading.current_thread() is threading.main_thread():
+      for sig in (signal.SIGINT, signal.SIGTERM):
+        self._old[sig] = signal.signal(sig, self._handle)
+
+  def _handle(self, signum, frame):
+    if self.signum is not None:
+      self.restore()
+      raise KeyboardInterrupt
+    self.signum = signum
+
+  def restore(self):
+    for sig, handler in self._old.items():
+      signal.signal(sig, handler)
+    self._old = {}
+
+
+def _interrupt(out, step, states, evals, metrics_rows, config, signum) -> Interrupted:
+  """Saves everything at ``step`` so ``--resume`` continues exactly, and says how."""
+  from tapjax import checkpoint
+
+  name = signal.Signals(signum).name
+  if out is None:
+    return Interrupted(f"stopped by {name} at step {step}; no --out, nothing saved", signum)
+  _write_csv(out / "evals.csv", evals)
+  _write_csv(out / "metrics.csv", metrics_rows)
+  checkpoint.save(out / "checkpoints", step, states, config.keep_checkpoints)
+  return Interrupted(
+    f"stopped by {name} at step {step}; checkpoint saved, continue with: "
+    f"tapjax train --resume {out}",
+    signum,
+  )
+
+
+def _nonfinite_error(out, step, bad_seeds) -> TapjaxError:
+  from tapjax import checkpoint
+
+  saved = checkpoint.steps(out / "checkpoints") if out is not None else []
+  last = f"step {saved[-1]} in {out / 'checkpoints'}" if saved else "none saved"
+  return TapjaxError(
+    f"non-finite loss or params (NaN/inf) at step {step} in seed(s) "
+    f"{', '.join(map(str, bad_seeds.tolist()))}; stopped without saving this state; last good "
+    f"checkpoint: {last} (lower the learning rates, or --resume from it)"
+  )
+
+
 def run(config: TrainConfig, resume: bool = False) -> RunResult:
   """Trains ``config.seeds`` seeds in one process; writes the run directory if ``config.out``."""
   from tapjax import checkpoint, plotting
@@ -276,31 +341,42 @@ def run(config: TrainConfig, resume: bool = False) -> RunResult:
 
     bar = tqdm(total=config.steps, initial=step, unit="step", desc=config.task, dynamic_ncols=True)
     bar.set_postfix(eval=f"{last_eval:.1f}")
-  while step < config.steps:
-    states, m = advance(compiled, config, states, step)
-    step += config.chunk_steps
-    m = jax.device_get(m)
-    for i, s in enumerate(seeds):
-      metrics_rows.append(
-        {"step": step, "seed": int(s), **{k: float(np.asarray(v)[i]) for k, v in m.items()}}
-      )
-    if step % config.eval_every == 0 or step == config.steps:
-      last_eval = do_eval(states, step)
-      if bar is None:
-        print(f"step {step}: eval mean {last_eval:.1f}, wall {wall():.0f}s", flush=True)
-      if out is not None:
-        _write_csv(out / "evals.csv", evals)
+  stop = _StopOnSignal()
+  try:
+    while step < config.steps:
+      states, m = advance(compiled, config, states, step)
+      step += config.chunk_steps
+      m = jax.device_get(m)
+      finite = np.asarray(m.pop("finite"))
+      for i, s in enumerate(seeds):
+        metrics_rows.append(
+          {"step": step, "seed": int(s), **{k: float(np.asarray(v)[i]) for k, v in m.items()}}
+        )
+      if not finite.all():
+        if out is not None:
+          _write_csv(out / "metrics.csv", metrics_rows)
+        raise _nonfinite_error(out, step, seeds[~finite])
+      if step % config.eval_every == 0 or step == config.steps:
+        last_eval = do_eval(states, step)
+        if bar is None:
+          print(f"step {step}: eval mean {last_eval:.1f}, wall {wall():.0f}s", flush=True)
+        if out is not None:
+          _write_csv(out / "evals.csv", evals)
+          _write_csv(out / "metrics.csv", metrics_rows)
+      if out is not None and config.checkpoint_every and step % config.checkpoint_every == 0:
         _write_csv(out / "metrics.csv", metrics_rows)
-    if out is not None and config.checkpoint_every and step % config.checkpoint_every == 0:
-      _write_csv(out / "metrics.csv", metrics_rows)
-      checkpoint.save(out / "checkpoints", step, states, config.keep_checkpoints)
-    if out is not None and config.potential_every and step % config.potential_every == 0:
-      save_potential(out, step, states.agent.target_params)
+        checkpoint.save(out / "checkpoints", step, states, config.keep_checkpoints)
+      if out is not None and config.potential_every and step % config.potential_every == 0:
+        save_potential(out, step, states.agent.target_params)
+      if bar is not None:
+        bar.update(config.chunk_steps)
+        bar.set_postfix(eval=f"{last_eval:.1f}")
+      if stop.signum is not None and step < config.steps:
+        raise _interrupt(out, step, states, evals, metrics_rows, config, stop.signum)
+  finally:
+    stop.restore()
     if bar is not None:
-      bar.update(config.chunk_steps)
-      bar.set_postfix(eval=f"{last_eval:.1f}")
-  if bar is not None:
-    bar.close()
+      bar.close()
 
   if out is not None:
     _write_csv(out / "evals.csv", evals)

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import signal
 
 import pytest
 
@@ -111,3 +112,34 @@ def test_resume_after_a_crash_matches_the_uninterrupted_run(tmp_path, capsys):
   with pytest.raises(SystemExit):
     main(["train", "--resume", str(cut), "--steps", "120"])
   assert "--resume cannot change ['steps']" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM])
+def test_sigterm_saves_a_checkpoint_and_resume_matches(tmp_path, capsys, monkeypatch, signum):
+  import tapjax.train as train_lib
+
+  full, cut = tmp_path / "full", tmp_path / "cut"
+  main(["train", *TINY_FLAGS, "--out", str(full)])
+  real_advance, calls = train_lib.advance, []
+
+  def advance_then_signal(*args):
+    calls.append(1)
+    result = real_advance(*args)
+    if len(calls) == 2:  # arrives while the second chunk runs
+      signal.raise_signal(signum)
+    return result
+
+  monkeypatch.setattr(train_lib, "advance", advance_then_signal)
+  with pytest.raises(SystemExit) as e:
+    main(["train", *TINY_FLAGS, "--out", str(cut)])
+  assert e.value.code == 128 + signum
+  err = capsys.readouterr().err
+  assert (
+    f"stopped by SIGTERM at step 40; checkpoint saved, continue with: tapjax train --resume {cut}"
+    in err
+  )
+  assert sorted(p.name for p in (cut / "checkpoints").iterdir() if p.name.isdigit()) == ["40"]
+  assert signal.getsignal(signum) is signal.SIG_DFL  # handlers restored
+  monkeypatch.setattr(train_lib, "advance", real_advance)
+  main(["train", "--resume", str(cut), "--no-progress"])
+  assert _eval_rows(cut) == _eval_rows(full)
