@@ -1,4 +1,5 @@
-"""Every task resets and steps under jit with impl="jax"; truncation keeps the true s'."""
+"""Every task traces with its recorded sizes and impl="jax", one per model runs under jit;
+truncation keeps the true s'."""
 
 import jax
 import jax.numpy as jnp
@@ -8,21 +9,57 @@ import pytest
 from tapjax import replay
 from tapjax.envs import TASKS, load_playground, make_env, task_spec
 
+# One task per MuJoCo model is compiled and run; the other tasks of a domain share its physics
+# and differ in reward/initial-state code, which tracing (eval_shape) checks without an XLA
+# compile. Compiling all 25 took most of the suite's time.
+RUN_UNDER_JIT = {
+  "acrobot_swingup",
+  "ball_in_cup",
+  "cartpole_balance",
+  "cheetah_run",
+  "finger_turn_hard",
+  "fish_swim",
+  "hopper_hop",
+  "humanoid_walk",
+  "pendulum_swingup",
+  "point_mass",
+  "reacher_hard",
+  "swimmer_swimmer6",
+  "walker_walk",
+}
 
-@pytest.mark.parametrize("task", sorted(TASKS))
-def test_task_resets_and_steps_under_jit(task):
-  env = make_env(task, episode_length=1000)
-  inner = load_playground(task)
-  assert inner.mjx_model.impl.value == "jax"
-  assert (inner.observation_size, inner.action_size) == (env.obs_dim, env.action_dim)
 
-  @jax.jit
+def _reset_and_step(env):
   def reset_and_step(key):
     state = env.reset(key)
     action = jnp.full((env.action_dim,), 0.1)
     return state, env.step(state, action)
 
-  state, (nxt, transition, info) = reset_and_step(jax.random.PRNGKey(0))
+  return reset_and_step
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_task_traces_with_its_recorded_sizes(task):
+  env = make_env(task, episode_length=1000)
+  inner = load_playground(task)
+  assert inner.mjx_model.impl.value == "jax"
+  assert (inner.observation_size, inner.action_size) == (env.obs_dim, env.action_dim)
+  state, (nxt, transition, info) = jax.eval_shape(_reset_and_step(env), jax.random.PRNGKey(0))
+  assert transition.obs_tm1.shape == transition.obs_t.shape == (env.obs_dim,)
+  assert transition.a_tm1.shape == (env.action_dim,) and transition.r_t.shape == ()
+  assert jax.tree.structure(nxt) == jax.tree.structure(state)
+
+
+def test_every_domain_is_compiled():
+  domains = {task.split("_")[0] for task in TASKS}
+  assert {task.split("_")[0] for task in RUN_UNDER_JIT} == domains
+  assert RUN_UNDER_JIT <= set(TASKS)
+
+
+@pytest.mark.parametrize("task", sorted(RUN_UNDER_JIT))
+def test_task_resets_and_steps_under_jit(task):
+  env = make_env(task, episode_length=1000)
+  state, (nxt, transition, info) = jax.jit(_reset_and_step(env))(jax.random.PRNGKey(0))
   assert transition.obs_tm1.shape == (env.obs_dim,)
   assert bool(jnp.all(jnp.isfinite(transition.obs_t)))
   assert bool(info.valid) and not bool(info.truncated)
