@@ -7,7 +7,10 @@ STAMP := $(VENV)/.tapjax-installed
 TRAIN_ARGS ?= --task cartpole_balance --shaping tap-self --seeds 2 --steps 30000 \
               --eval-every 5000 --out runs/train --overwrite
 
-.PHONY: venv train test lint format clean
+TASK ?= humanoid_walk
+BENCH_ARGS ?=
+
+.PHONY: venv train test bench lint format clean
 
 venv: $(STAMP)
 
@@ -23,6 +26,9 @@ train: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest tests
+
+bench: $(STAMP)
+	$(VENV)/bin/tapjax bench --task $(TASK) $(BENCH_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -11,13 +11,14 @@ import json
 import sys
 from pathlib import Path
 
-USAGE = """usage: tapjax {train,tasks,maze} ...
+USAGE = """usage: tapjax {train,tasks,maze,bench} ...
 
   tapjax train [--task T --algo A --shaping S --seeds N --steps K --out DIR ...]
                                   train (see `tapjax train --help` for every flag)
   tapjax train --resume RUN_DIR   continue a run from its last checkpoint
   tapjax tasks                    list tasks with observation/action sizes
   tapjax maze --out DIR           the tabular maze study (paper Fig. 1), see --help
+  tapjax bench --task T           throughput benchmark, writes benchmarks/T.{json,md}
 """
 
 
@@ -90,6 +91,16 @@ def cmd_train(argv: list[str]) -> None:
   )
 
 
+def cmd_bench(argv: list[str]) -> None:
+  from tapjax.bench import main as bench_main
+  from tapjax.errors import TapjaxError
+
+  try:
+    bench_main(argv)
+  except TapjaxError as e:
+    _fail(str(e))
+
+
 def cmd_maze(argv: list[str]) -> None:
   from tapjax.maze import maze_main
 
@@ -101,7 +112,7 @@ def main(argv: list[str] | None = None) -> None:
   if not argv or argv[0] in ("-h", "--help"):
     print(USAGE)
     raise SystemExit(0 if argv else 2)
-  commands = {"train": cmd_train, "tasks": cmd_tasks, "maze": cmd_maze}
+  commands = {"train": cmd_train, "tasks": cmd_tasks, "maze": cmd_maze, "bench": cmd_bench}
   if argv[0] not in commands:
     _fail(f"unknown command {argv[0]!r}; valid: {', '.join(commands)}")
   commands[argv[0]](argv[1:])

@@ -188,6 +188,11 @@ def validate(config: TrainConfig) -> None:
       f"(got {config.policy_freq})"
     )
   k = config.chunk_steps
+  if k > config.capacity:
+    raise TapjaxError(
+      f"--chunk-steps {k} must not exceed the replay capacity min(--buffer-size, --steps) = "
+      f"{config.capacity}"
+    )
   if k % config.policy_freq:
     raise TapjaxError(f"--chunk-steps {k} must be a multiple of --policy-freq {config.policy_freq}")
   for name in ("steps", "start_steps", "eval_every", "checkpoint_every", "potential_every"):

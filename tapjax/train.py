@@ -100,6 +100,7 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
     )
 
   def env_step(ts: TrainState, key: chex.Array, random_actions: bool):
+    """One environment step; returns the transition for the caller to store."""
     if random_actions:
       action = jax.random.uniform(key, (env.action_dim,), minval=-1.0, maxval=1.0)
     else:
@@ -109,11 +110,10 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
     env_state, transition, info = env.step(ts.env, action)
     ts = ts.replace(
       env=env_state,
-      replay=replay_lib.add(ts.replay, transition, info.valid),
       step=ts.step + 1,
       nan_resets=ts.nan_resets + info.fault.astype(jnp.int32),
     )
-    return ts, info
+    return ts, transition, info
 
   def episode_stats(infos):
     ended = jnp.sum(infos.truncated)
@@ -122,8 +122,8 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
   def collect_chunk(ts: TrainState):
     def body(ts, _):
       key, k_act = jax.random.split(ts.key)
-      ts, info = env_step(ts.replace(key=key), k_act, random_actions=True)
-      return ts, info
+      ts, transition, info = env_step(ts.replace(key=key), k_act, random_actions=True)
+      return ts.replace(replay=replay_lib.add(ts.replay, transition, info.valid)), info
 
     ts, infos = jax.lax.scan(body, ts, None, length=k)
     nan = jnp.full((), jnp.nan)
@@ -133,14 +133,20 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
     return ts, metrics
 
   def train_chunk(ts: TrainState):
-    def period(ts, _):
+    # The replay buffer stays out of the scan carry (read-only); the chunk's transitions go to
+    # a staging array that sampling also reads, committed once at the end (see replay.py).
+    buffer = ts.replay
+
+    def period(carry, _):
       # One delayed-update period: policy_freq (env step + critic update), the last one also
       # updating the actor and the targets (TD3's d = 2).
+      ts, stage = carry
       critic_metrics, infos = [], []
       for j in range(config.policy_freq):
         key, k_act, k_sample, k_update = jax.random.split(ts.key, 4)
-        ts, info = env_step(ts.replace(key=key), k_act, random_actions=False)
-        batch = replay_lib.sample(ts.replay, k_sample, config.batch_size)
+        ts, transition, info = env_step(ts.replace(key=key), k_act, random_actions=False)
+        stage = replay_lib.stage_add(stage, transition, info.valid)
+        batch = replay_lib.sample_staged(buffer, stage, k_sample, config.batch_size)
         potential_params = potential.select(ts.agent, ts.prior)
         last = j == config.policy_freq - 1
         agent_state, m = agent.update(ts.agent, batch, potential_params, k_update, last)
@@ -154,9 +160,14 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
         else critic_metrics[-1][k_]
         for k_ in critic_metrics[-1]
       }
-      return ts, (mean, jax.tree.map(lambda *x: jnp.stack(x), *infos))
+      return (ts, stage), (mean, jax.tree.map(lambda *x: jnp.stack(x), *infos))
 
-    ts, (metrics, infos) = jax.lax.scan(period, ts, None, length=k // config.policy_freq)
+    stage = replay_lib.stage_init(k, env.obs_dim, env.action_dim)
+    carry = (ts.replace(replay=None), stage)
+    (ts, stage), (metrics, infos) = jax.lax.scan(
+      period, carry, None, length=k // config.policy_freq
+    )
+    ts = ts.replace(replay=replay_lib.commit(buffer, stage))
     metrics = jax.tree.map(jnp.mean, metrics)
     metrics.update(train_return=episode_stats(infos), nan_resets=ts.nan_resets)
     # Checked by the driver at the chunk boundary: a seed whose losses or params (targets and

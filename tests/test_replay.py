@@ -34,3 +34,22 @@ def test_sample_only_stored_rows():
   assert batch.obs_tm1.shape == (256, 2)
   assert set(np.unique(batch.r_t)) == {1.0, 2.0, 3.0, 4.0}
   np.testing.assert_array_equal(batch.obs_t[:, 0], batch.r_t + 0.5)
+
+
+def test_staged_sampling_and_commit_match_adding_step_by_step():
+  # A buffer near wrap-around, then a chunk of 5 transitions, one of them invalid (a fault).
+  buf = replay.init(7, 2, 1)
+  for i in range(5):
+    buf = replay.add(buf, _t(i), jnp.bool_(True))
+  stage = replay.stage_init(5, 2, 1)
+  stepwise = buf
+  for i, valid in enumerate([True, True, False, True, True]):
+    key = jax.random.PRNGKey(i)
+    stepwise = replay.add(stepwise, _t(10 + i), jnp.bool_(valid))
+    stage = replay.stage_add(stage, _t(10 + i), jnp.bool_(valid))
+    want = replay.sample(stepwise, key, 64)
+    got = replay.sample_staged(buf, stage, key, 64)
+    jax.tree.map(np.testing.assert_array_equal, got, want)
+  assert int(stage.count) == 4
+  jax.tree.map(np.testing.assert_array_equal, replay.commit(buf, stage), stepwise)
+  assert int(stepwise.pos) == 2 and int(stepwise.size) == 7  # it wrapped

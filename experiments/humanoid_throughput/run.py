@@ -30,9 +30,10 @@ if __name__ == "__main__":
   parser.add_argument("--chunk-steps", type=int, default=100)
   parser.add_argument("--chunks", type=int, default=3)
   parser.add_argument("--buffer-size", type=int, default=1_000_000)
+  parser.add_argument("--out", default=None, help="result JSON (default: next to this file)")
   args = parser.parse_args()
   config = TrainConfig(
-    task="humanoid_walk",
+    task=args.task,
     shaping=args.shaping,
     seeds=args.seeds,
     steps=args.buffer_size,
@@ -58,7 +59,7 @@ if __name__ == "__main__":
     times.append(time.perf_counter() - t0)
   steady = float(np.median(times))
   result = {
-    "task": "humanoid_walk",
+    "task": args.task,
     "algo": "td3",
     "shaping": args.shaping,
     "seeds": args.seeds,
@@ -73,5 +74,5 @@ if __name__ == "__main__":
     "devices": str(jax.devices()),
   }
   print(json.dumps(result, indent=2))
-  out = HERE / f"results_{args.task}_{args.shaping}_{args.seeds}seeds.json"
+  out = Path(args.out or HERE / f"results_{args.task}_{args.shaping}_{args.seeds}seeds.json")
   out.write_text(json.dumps(result, indent=2) + "\n")

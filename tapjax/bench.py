@@ -1,0 +1,369 @@
+"""``tapjax bench``: throughput of physics, updates and the whole training step, one task.
+
+    tapjax bench --task humanoid_walk            # or: make bench TASK=humanoid_walk
+
+Prints a table and writes ``benchmarks/<task>.json`` and ``benchmarks/<task>.md``:
+
+* physics only: env steps/s of the MJX task with 1 and 10 envs (tapjax's env wrapper, which
+  also draws the fresh reset state every step, and Playground's bare ``step``);
+* update only: TD3 / D4PG updates/s, Base / TAP-Self, 1 and 10 seeds, on a full replay buffer;
+* end to end: seed-steps/s of ``train_chunk`` (one env step + one critic update per seed, actor
+  every ``policy_freq``), compile time and peak RSS, each in its own process so its RSS is its
+  own, with the paper's 1e6-transition buffers;
+* the update's useful GFLOP/s (``update_flops``: the matmuls the algorithm needs) as a fraction
+  of the large-GEMM rate measured in the same run; XLA's own FLOP count is printed beside it.
+
+Timings are medians of repeated calls after a warm-up call; compile time is the first call's
+time minus one steady call. The persistent compilation cache is off here, so compile times are
+cold.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tapjax.config import TrainConfig, resolve
+
+# ----------------------------------------------------------------------------- FLOP counts
+
+
+def _mlp_macs(sizes: list[int]) -> int:
+  """Multiply-accumulates of one forward pass of an MLP with layer sizes ``sizes``, per row."""
+  return sum(a * b for a, b in zip(sizes[:-1], sizes[1:], strict=False))
+
+
+def update_flops(config: TrainConfig, obs_dim: int, action_dim: int) -> float:
+  """Matmul FLOPs (2 per multiply-accumulate) of one critic update per seed, the actor update
+  amortised over ``policy_freq``. Backward passes count twice their forward (weight and input
+  gradients). Elementwise work (losses, Adam, the L2 projection) is left out.
+
+  TD3 critic step: target actor on s' (A), twin target critics (2C), twin critics forward and
+  backward (6C). Actor step: actor forward + backward (3A), Q1 forward and its input gradient
+  (2C). TAP-Self adds the target actor on s (A) and the target critics at (s', pi'(s')) and
+  (s, pi'(s)): 4C with ``tap_critic=min``, 2C with ``q1``. D4PG has one critic with
+  ``num_atoms`` outputs (C'), actor every update: A + C' + 3C' + 3A + 2C'; TAP-Self adds A + C'.
+  """
+  config = resolve(config)
+  h = list(config.hidden)
+  a = _mlp_macs([obs_dim, *h, action_dim])
+  b = config.batch_size
+  if config.algo == "d4pg":
+    c = _mlp_macs([obs_dim + action_dim, *h, config.num_atoms])
+    macs = a + c + 3 * c + (3 * a + 2 * c) / config.policy_freq
+    if config.shaping == "tap-self":
+      macs += a + c
+  else:
+    c = _mlp_macs([obs_dim + action_dim, *h, 1])
+    macs = a + 2 * c + 6 * c + (3 * a + 2 * c) / config.policy_freq
+    if config.shaping == "tap-self":
+      macs += a + (2 if config.tap_critic == "q1" else 4) * c
+    elif config.shaping in ("tap-same", "tap-cross"):
+      macs += 2 * a + 4 * c  # the prior's actor and twins at s and s'
+  return 2.0 * b * macs
+
+
+def replay_bytes_per_transition(obs_dim: int, action_dim: int) -> int:
+  """float32 obs_tm1, a_tm1, r_t, discount_t, obs_t."""
+  return 4 * (2 * obs_dim + action_dim + 2)
+
+
+# ----------------------------------------------------------------------------- timing
+
+
+def _median_time(fn, reps: int) -> tuple[float, float]:
+  """(first call seconds, median of ``reps`` later calls); ``fn`` blocks until done."""
+  t0 = time.perf_counter()
+  fn()
+  first = time.perf_counter() - t0
+  times = []
+  for _ in range(reps):
+    t0 = time.perf_counter()
+    fn()
+    times.append(time.perf_counter() - t0)
+  return first, float(np.median(times))
+
+
+def gemm_rate(n: int = 2048, reps: int = 5) -> float:
+  """GFLOP/s of an n x n x n float32 matmul, all cores."""
+  import jax
+  import jax.numpy as jnp
+
+  x = jax.random.normal(jax.random.PRNGKey(0), (n, n), jnp.float32)
+  f = jax.jit(lambda x: x @ x)
+  _, t = _median_time(lambda: f(x).block_until_ready(), reps)
+  return 2.0 * n**3 / t / 1e9
+
+
+def physics(task: str, num_envs: int, steps: int = 50, reps: int = 3) -> dict[str, float]:
+  """Env steps/s of ``num_envs`` envs stepped ``steps`` times under one jit."""
+  import jax
+  import jax.numpy as jnp
+
+  from tapjax.envs import load_playground, make_env
+
+  env, inner = make_env(task), load_playground(task)
+  keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
+  action = jnp.zeros((num_envs, env.action_dim))
+
+  def scan(step_fn, state):
+    def body(s, _):
+      return step_fn(s, action), None
+
+    return jax.lax.scan(body, state, None, length=steps)[0]
+
+  wrapped = jax.jit(lambda s: scan(lambda s, a: jax.vmap(env.step)(s, a)[0], s))
+  bare = jax.jit(lambda s: scan(jax.vmap(inner.step), s))
+  s_wrapped = jax.jit(jax.vmap(env.reset))(keys)
+  s_bare = jax.jit(jax.vmap(inner.reset))(keys)
+  _, t_w = _median_time(lambda: jax.block_until_ready(wrapped(s_wrapped)), reps)
+  _, t_b = _median_time(lambda: jax.block_until_ready(bare(s_bare)), reps)
+  return {"tapjax_env": num_envs * steps / t_w, "playground_step": num_envs * steps / t_b}
+
+
+def updates(config: TrainConfig, seeds: int, n: int = 20, reps: int = 3) -> dict[str, float]:
+  """Critic updates/s per seed-update, ``n`` per jitted call (actor every ``policy_freq``), on a
+  random full buffer of ``config.batch_size * 64`` transitions."""
+  import jax
+  import jax.numpy as jnp
+
+  from tapjax import replay as replay_lib
+  from tapjax.agents import make_agent, make_agent_networks
+  from tapjax.envs import task_spec
+  from tapjax.potentials import get_potential
+
+  config = resolve(config)
+  spec = task_spec(config.task)
+  networks = make_agent_networks(config, spec.obs_dim, spec.action_dim)
+  potential = get_potential(config.shaping)
+  agent = make_agent(config, networks, potential)
+  rows = config.batch_size * 64
+
+  def init(key):
+    k_agent, k_data = jax.random.split(key)
+    buf = replay_lib.init(rows, spec.obs_dim, spec.action_dim)
+    fill = jax.random.uniform(k_data, (rows, 2 * spec.obs_dim + spec.action_dim + 1))
+    o, a = spec.obs_dim, spec.action_dim
+    buf = buf.replace(
+      obs_tm1=fill[:, :o],
+      a_tm1=fill[:, o : o + a] * 2 - 1,
+      r_t=fill[:, o + a],
+      discount_t=jnp.ones(rows),
+      obs_t=fill[:, o + a + 1 :],
+      size=jnp.asarray(rows, jnp.int32),
+    )
+    return agent.init(k_agent), buf, key
+
+  def run_updates(carry):
+    state, buf, key = carry
+
+    def period(carry, _):
+      state, key = carry
+      for j in range(config.policy_freq):
+        key, k_sample, k_update = jax.random.split(key, 3)
+        batch = replay_lib.sample(buf, k_sample, config.batch_size)
+        last = j == config.policy_freq - 1
+        state, _ = agent.update(state, batch, potential.select(state, None), k_update, last)
+      return (state, key), None
+
+    (state, key), _ = jax.lax.scan(period, (state, key), None, length=n // config.policy_freq)
+    return state, buf, key
+
+  carry = jax.jit(jax.vmap(init))(jax.random.split(jax.random.PRNGKey(0), seeds))
+  f = jax.jit(jax.vmap(run_updates), donate_argnums=0)
+  box = [carry]
+
+  def call():
+    box[0] = jax.block_until_ready(f(box[0]))
+
+  _, t = _median_time(call, reps)
+  per_s = seeds * n / t
+  flops = update_flops(config, spec.obs_dim, spec.action_dim)
+  return {"updates_per_s": per_s, "gflop_per_update": flops / 1e9, "gflops": per_s * flops / 1e9}
+
+
+def end_to_end(config: TrainConfig, chunks: int = 2) -> dict[str, Any]:
+  """``train_chunk`` throughput of ``config`` (start_steps 0: every step updates)."""
+  import jax
+
+  from tapjax.train import compile_trainer, make_trainer
+
+  config = resolve(config)
+  compiled = compile_trainer(make_trainer(config))
+  t0 = time.perf_counter()
+  box = [jax.block_until_ready(compiled.init(np.arange(config.seeds, dtype=np.int32)))]
+  init_s = time.perf_counter() - t0
+
+  def call():
+    box[0], m = compiled.train_chunk(box[0])
+    jax.block_until_ready(box[0])
+    box.append(m)
+
+  first, t = _median_time(call, chunks)
+  return {
+    "seed_steps_per_s": config.seeds * config.chunk_steps / t,
+    "compile_s": first - t,
+    "init_s": init_s,
+    "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+    "critic_loss_finite": bool(np.isfinite(np.asarray(box[-1]["critic_loss"])).all()),
+  }
+
+
+# ----------------------------------------------------------------------------- driver
+
+
+def _e2e_subprocess(config: TrainConfig, chunks: int) -> dict[str, Any]:
+  """Runs ``end_to_end`` in a fresh process, so compile time is cold and RSS is its own."""
+  cmd = [sys.executable, "-m", "tapjax.bench", "--_e2e", config.to_json(), "--chunks", str(chunks)]
+  proc = subprocess.run(cmd, capture_output=True, text=True)
+  if proc.returncode:
+    raise RuntimeError(f"end-to-end benchmark failed:\n{proc.stderr[-2000:]}")
+  return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _table(result: dict[str, Any]) -> str:
+  r = result
+  lines = [
+    f"# tapjax bench: {r['task']} (obs {r['obs_dim']}, action {r['action_dim']})",
+    "",
+    f"Command: `{r['command']}`  ",
+    f"Machine: {r['machine']}; date {r['date']}; large-GEMM rate {r['gemm_gflops']:.1f} GFLOP/s "
+    f"(2048^3 float32 matmul); replay {r['replay_bytes_per_transition']} bytes per transition "
+    f"({r['replay_bytes_per_transition'] * 1e6 / 2**30:.2f} GiB per seed at 1e6).",
+    "",
+    "| physics only | envs | env steps/s |",
+    "|---|---:|---:|",
+  ]
+  for p in r["physics"]:
+    lines.append(f"| tapjax env (step + fresh reset state) | {p['envs']} | {p['tapjax_env']:.0f} |")
+    lines.append(f"| Playground step alone | {p['envs']} | {p['playground_step']:.0f} |")
+  lines += [
+    "",
+    "| update only | seeds | updates/s | GFLOP/update | useful GFLOP/s | of GEMM rate |",
+    "|---|---:|---:|---:|---:|---:|",
+  ]
+  for u in r["updates"]:
+    lines.append(
+      f"| {u['algo']} {u['shaping']} | {u['seeds']} | {u['updates_per_s']:.1f} | "
+      f"{u['gflop_per_update']:.3f} | {u['gflops']:.1f} | {u['gflops'] / r['gemm_gflops']:.2f} |"
+    )
+  lines += [
+    "",
+    "| end to end | seeds | seed-steps/s | compile s | init s | peak RSS GiB | buffer |",
+    "|---|---:|---:|---:|---:|---:|---:|",
+  ]
+  for e in r["end_to_end"]:
+    lines.append(
+      f"| {e['algo']} {e['shaping']} | {e['seeds']} | {e['seed_steps_per_s']:.1f} | "
+      f"{e['compile_s']:.1f} | {e['init_s']:.1f} | {e['peak_rss_gib']:.2f} | "
+      f"{e['buffer_size']:.0e} |"
+    )
+  return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+  parser = argparse.ArgumentParser(prog="tapjax bench", description=__doc__.split("\n\n")[0])
+  parser.add_argument("--task", default="humanoid_walk")
+  parser.add_argument("--seeds", type=int, nargs="+", default=[1, 10])
+  parser.add_argument("--algos", nargs="+", default=["td3", "d4pg"], help="update-only algos")
+  parser.add_argument("--shapings", nargs="+", default=["base", "tap-self"])
+  parser.add_argument(
+    "--e2e",
+    nargs="+",
+    default=["td3:base:10", "td3:tap-self:10", "td3:base:1"],
+    help="end-to-end runs as algo:shaping:seeds",
+  )
+  parser.add_argument("--chunk-steps", type=int, default=100, help="env steps per timed call")
+  parser.add_argument("--chunks", type=int, default=2, help="timed calls after the first")
+  parser.add_argument("--buffer-size", type=int, default=1_000_000)
+  parser.add_argument("--updates", type=int, default=20, help="updates per timed call")
+  parser.add_argument("--physics-steps", type=int, default=50)
+  parser.add_argument("--out", default="benchmarks")
+  parser.add_argument("--_e2e", default=None, help=argparse.SUPPRESS)
+  args = parser.parse_args(argv)
+
+  if args._e2e is not None:  # child process of _e2e_subprocess
+    config = TrainConfig.from_dict(json.loads(args._e2e))
+    print(json.dumps(end_to_end(config, args.chunks)))
+    return {}
+
+  import platform
+
+  import jax
+
+  from tapjax.config import validate
+  from tapjax.envs import task_spec
+
+  spec = task_spec(args.task)
+  base = TrainConfig(task=args.task, progress=False)
+  result: dict[str, Any] = {
+    "task": args.task,
+    "obs_dim": spec.obs_dim,
+    "action_dim": spec.action_dim,
+    "command": "tapjax bench " + " ".join(argv if argv is not None else sys.argv[1:]),
+    "machine": f"{platform.processor() or platform.machine()}, {jax.device_count()} "
+    f"{jax.default_backend()} device(s), {len(__import__('os').sched_getaffinity(0))} cores",
+    "date": time.strftime("%Y-%m-%d"),
+    "replay_bytes_per_transition": replay_bytes_per_transition(spec.obs_dim, spec.action_dim),
+  }
+  t_all = time.perf_counter()
+  result["gemm_gflops"] = gemm_rate()
+  print(f"large GEMM: {result['gemm_gflops']:.1f} GFLOP/s", flush=True)
+
+  result["physics"] = []
+  for n in args.seeds:
+    p = physics(args.task, n, args.physics_steps)
+    result["physics"].append({"envs": n, **p})
+    print(f"physics, {n} envs: {p}", flush=True)
+
+  result["updates"] = []
+  for algo in args.algos:
+    for shaping in args.shapings:
+      for n in args.seeds:
+        config = dataclasses.replace(base, algo=algo, shaping=shaping)
+        u = updates(config, n, args.updates)
+        result["updates"].append({"algo": algo, "shaping": shaping, "seeds": n, **u})
+        print(f"update {algo} {shaping}, {n} seeds: {u}", flush=True)
+
+  result["end_to_end"] = []
+  for spec_ in args.e2e:
+    algo, shaping, n = spec_.split(":")
+    config = dataclasses.replace(
+      base,
+      algo=algo,
+      shaping=shaping,
+      seeds=int(n),
+      steps=max(args.buffer_size, args.chunk_steps),
+      start_steps=0,
+      chunk_steps=args.chunk_steps,
+      buffer_size=args.buffer_size,
+    )
+    validate(config)
+    e = _e2e_subprocess(config, args.chunks)
+    result["end_to_end"].append(
+      {"algo": algo, "shaping": shaping, "seeds": int(n), "buffer_size": args.buffer_size, **e}
+    )
+    print(f"end to end {algo} {shaping}, {n} seeds: {e}", flush=True)
+  result["wall_s"] = time.perf_counter() - t_all
+
+  out = Path(args.out)
+  out.mkdir(parents=True, exist_ok=True)
+  (out / f"{args.task}.json").write_text(json.dumps(result, indent=2) + "\n")
+  table = _table(result)
+  (out / f"{args.task}.md").write_text(table)
+  print(table)
+  print(f"wrote {out / (args.task + '.json')} and .md; total {result['wall_s']:.0f} s")
+  return result
+
+
+if __name__ == "__main__":
+  main()
