@@ -65,6 +65,9 @@ BAD = [
   (["--seeds", "-1"], "--seeds must be a positive integer, got -1"),
   (["--batch-size", "512", "--buffer-size", "256"], "--batch-size 512 is larger than"),
   (["--steps", "1001"], "--steps 1001 must be a multiple of --chunk-steps 1000"),
+  (["--gamma", "2"], "--gamma must be in (0, 1], got 2"),
+  (["--shaping", "tap-same"], "--shaping tap-same needs --prior RUN_DIR"),
+  (["--resume", "nowhere"], "--resume nowhere: no config.json there"),
 ]
 
 
