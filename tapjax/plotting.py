@@ -51,3 +51,31 @@ def learning_curve(runs: dict[str, list[dict[str, Any]]], path: Path, title: str
   fig.tight_layout()
   fig.savefig(path, dpi=120)
   plt.close(fig)
+
+
+def per_seed(rows: list[dict[str, Any]]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+  """{seed: (steps, returns)} sorted by step."""
+  by_seed = defaultdict(list)
+  for r in rows:
+    by_seed[int(r["seed"])].append((int(r["step"]), float(r["return"])))
+  return {s: tuple(np.array(x) for x in zip(*sorted(v), strict=True)) for s, v in by_seed.items()}
+
+
+def summary(rows: list[dict[str, Any]], threshold: float) -> dict[str, Any]:
+  """Per-seed area under the curve (the trapezoid mean return over the evaluated steps) and
+  steps to the first evaluation at or above ``threshold``, each as mean and 95% t half-width
+  over seeds; seeds that never reach it are counted, and left out of the steps mean."""
+  seeds = per_seed(rows)
+  auc = [np.trapezoid(r, s) / (s[-1] - s[0]) for s, r in seeds.values()]
+  reach = [int(s[np.argmax(r >= threshold)]) for s, r in seeds.values() if (r >= threshold).any()]
+  auc_mean, auc_half = mean_ci(np.array(auc))
+  steps_mean, steps_half = mean_ci(np.array(reach)) if reach else (float("nan"), float("nan"))
+  return {
+    "seeds": len(seeds),
+    "auc_mean": auc_mean,
+    "auc_ci": auc_half,
+    "threshold": threshold,
+    "steps_to_threshold_mean": steps_mean,
+    "steps_to_threshold_ci": steps_half,
+    "seeds_not_reaching": len(seeds) - len(reach),
+  }

@@ -19,3 +19,20 @@ def test_curve_groups_by_step_and_plot_writes_png(tmp_path):
   assert (half > 0).all()
   learning_curve({"a": rows}, tmp_path / "c.png")
   assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+def test_summary_auc_and_steps_to_threshold():
+  from tapjax.plotting import summary
+
+  # seed 0: 0 -> 10 -> 10 over steps 0, 10, 20 (AUC 7.5); seed 1 never reaches 8 (AUC 2.5).
+  rows = [
+    {"step": 0, "seed": 0, "return": 0.0},
+    {"step": 10, "seed": 0, "return": 10.0},
+    {"step": 20, "seed": 0, "return": 10.0},
+    {"step": 0, "seed": 1, "return": 0.0},
+    {"step": 10, "seed": 1, "return": 5.0},
+    {"step": 20, "seed": 1, "return": 0.0},
+  ]
+  s = summary(rows, threshold=8.0)
+  assert s["auc_mean"] == 5.0 and s["seeds"] == 2
+  assert s["steps_to_threshold_mean"] == 10.0 and s["seeds_not_reaching"] == 1

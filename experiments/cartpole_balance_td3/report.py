@@ -3,12 +3,13 @@
     python experiments/cartpole_balance_td3/report.py
 
 Reads runs/{base,tap-self}/evals.csv, writes learning_curves.png and results.md (mean and
-95% t-interval over seeds at every evaluation, first evaluation step with mean >= 800).
+95% t-interval over seeds at every evaluation, first evaluation step with mean >= 800, and per
+seed the area under the curve and the steps to a first evaluation >= 800, with 95% CIs).
 """
 
 from pathlib import Path
 
-from tapjax.plotting import curve, learning_curve
+from tapjax.plotting import curve, learning_curve, summary
 from tapjax.train import _read_csv
 
 HERE = Path(__file__).parent
@@ -41,6 +42,21 @@ if __name__ == "__main__":
     lines.append(
       f"- {v}: last evaluated step {int(st[-1])}, mean {mean[-1]:.1f}; first step with "
       f"mean >= 800: {above[0] if above else 'not reached'}"
+    )
+  lines += [
+    "",
+    "Per seed, mean ± 95% t-interval over seeds: AUC = trapezoid mean evaluation return over the",
+    "evaluated steps; steps to 800 = first evaluation at or above 800.",
+    "",
+    "| variant | seeds | last step | AUC | steps to 800 | seeds not reaching 800 |",
+    "|---|---:|---:|---:|---:|---:|",
+  ]
+  for v, rows in runs.items():
+    st = summary(rows, 800.0)
+    lines.append(
+      f"| {v} | {st['seeds']} | {max(r['step'] for r in rows)} | {st['auc_mean']:.0f} ± "
+      f"{st['auc_ci']:.0f} | {st['steps_to_threshold_mean']:.0f} ± "
+      f"{st['steps_to_threshold_ci']:.0f} | {st['seeds_not_reaching']} |"
     )
   (HERE / "results.md").write_text("\n".join(lines) + "\n")
   print("\n".join(lines))
