@@ -133,6 +133,19 @@ def _restore_targets(run_dir: Path, prior: TrainConfig, step: int) -> tuple[Any,
   )
 
 
+def load_targets(run_dir: str | Path, step: int = 0) -> tuple[TrainConfig, Any, int]:
+  """A run's config, its saved target networks [seeds, ...] at ``step`` (0: latest), and the
+  step; for notebooks and analysis. ``value_function(config)`` evaluates them."""
+  run_dir, prior = _prior_config(TrainConfig(prior=str(run_dir)))
+  targets, step = _restore_targets(run_dir, prior, step)
+  return prior, targets, step
+
+
+def value_function(config: TrainConfig) -> Any:
+  """(TargetParams, obs [B, obs_dim]) -> V(obs) [B] with the networks of ``config``'s run."""
+  return _prior_agent(config).value
+
+
 def load_prior(config: TrainConfig) -> Prior:
   """Restores the frozen prior named by ``config.prior`` for each of ``config.seeds`` seeds.
   Every check runs before anything is compiled."""
@@ -142,4 +155,4 @@ def load_prior(config: TrainConfig) -> Prior:
   targets, step = _restore_targets(run_dir, prior, config.prior_step)
   index = np.asarray(prior_seeds)
   params = jax.tree.map(lambda x: np.asarray(x)[index], targets)
-  return Prior(prior, step, _prior_agent(prior).value, params, prior_seeds)
+  return Prior(prior, step, value_function(prior), params, prior_seeds)

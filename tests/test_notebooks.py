@@ -10,7 +10,8 @@ NOTEBOOKS = sorted((Path(__file__).parents[1] / "notebooks").glob("*.ipynb"))
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_runs_and_is_stripped(path, tmp_path):
+def test_notebook_runs_and_is_stripped(path, tmp_path, monkeypatch):
+  monkeypatch.setenv("TAPJAX_QUICK", "1")  # notebooks that train use their small settings
   nb = nbformat.read(path, as_version=4)
   for cell in nb.cells:
     if cell.cell_type == "code":
