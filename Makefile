@@ -25,7 +25,7 @@ train: $(STAMP)
 	$(VENV)/bin/tapjax train $(TRAIN_ARGS)
 
 test: $(STAMP)
-	$(PY) -m pytest tests
+	$(PY) -m pytest tests --durations=15
 
 bench: $(STAMP)
 	$(VENV)/bin/tapjax bench --task $(TASK) $(BENCH_ARGS)
