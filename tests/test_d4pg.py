@@ -314,7 +314,7 @@ def test_tiny_d4pg_tap_self_run_end_to_end():
   names = set(compiled.trainer.agent.metric_names + LOOP_METRICS)
   assert {"clipped_low", "clipped_high"} <= names
   for m in metrics:
-    assert set(m) == names
+    assert set(m) == names | {"finite"} and m["finite"].all()  # "finite": the NaN check
   assert np.isnan(metrics[0]["critic_loss"]).all()  # collect chunk: no updates
   for m in metrics[1:]:
     for name in ("critic_loss", "actor_loss", "q_mean", "target_mean", "shaping_mean"):
