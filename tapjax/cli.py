@@ -16,6 +16,7 @@ USAGE = """usage: tapjax {train,tasks,maze,bench} ...
   tapjax train [--task T --algo A --shaping S --seeds N --steps K --out DIR ...]
                                   train (see `tapjax train --help` for every flag)
   tapjax train --resume RUN_DIR   continue a run from its last checkpoint
+       [--resume-without-buffers]  also from one saved with --no-checkpoint-buffers
   tapjax tasks                    list tasks with observation/action sizes
   tapjax maze --out DIR           the tabular maze study (paper Fig. 1), see --help
   tapjax bench --task T           throughput benchmark, writes benchmarks/T.{json,md}
@@ -43,7 +44,12 @@ def cmd_train(argv: list[str]) -> None:
   from tapjax.config import TrainConfig
   from tapjax.errors import Interrupted, TapjaxError
 
-  resume = None
+  resume, without_buffers = None, False
+  if "--resume-without-buffers" in argv:
+    argv = [a for a in argv if a != "--resume-without-buffers"]
+    without_buffers = True
+    if "--resume" not in argv:
+      _fail("--resume-without-buffers needs --resume RUN_DIR")
   if "--resume" in argv:
     i = argv.index("--resume")
     if i + 1 >= len(argv):
@@ -78,7 +84,7 @@ def cmd_train(argv: list[str]) -> None:
 
     cache = Path.home() / ".cache" / "tapjax" / "jax"
     jax.config.update("jax_compilation_cache_dir", str(cache))
-    result = run(config, resume=resume is not None)
+    result = run(config, resume=resume is not None, without_buffers=without_buffers)
   except TapjaxError as e:
     _fail(str(e))
   except Interrupted as e:

@@ -78,6 +78,10 @@ class TrainConfig:
   """Allow writing into an existing --out directory (its contents are replaced)."""
   checkpoint_every: int = 0
   """Checkpoint the full train state every this many steps (0: only at the end)."""
+  checkpoint_buffers: bool = True
+  """Include the replay buffers in checkpoints (they dominate its size: 52 B per transition at
+  cartpole sizes, 628 B at humanoid's, i.e. 0.58 GiB per seed at 1e6); without them a resume
+  needs --resume-without-buffers and loses the stored transitions."""
   keep_checkpoints: int = 2
   """How many recent checkpoints to keep."""
   progress: bool = True

@@ -288,7 +288,9 @@ def _interrupt(out, step, states, evals, metrics_rows, config, signum) -> Interr
     return Interrupted(f"stopped by {name} at step {step}; no --out, nothing saved", signum)
   _write_csv(out / "evals.csv", evals)
   _write_csv(out / "metrics.csv", metrics_rows)
-  checkpoint.save(out / "checkpoints", step, states, config.keep_checkpoints)
+  checkpoint.save(
+    out / "checkpoints", step, states, config.keep_checkpoints, config.checkpoint_buffers
+  )
   return Interrupted(
     f"stopped by {name} at step {step}; checkpoint saved, continue with: "
     f"tapjax train --resume {out}",
@@ -308,8 +310,13 @@ def _nonfinite_error(out, step, bad_seeds) -> TapjaxError:
   )
 
 
-def run(config: TrainConfig, resume: bool = False) -> RunResult:
-  """Trains ``config.seeds`` seeds in one process; writes the run directory if ``config.out``."""
+def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False) -> RunResult:
+  """Trains ``config.seeds`` seeds in one process; writes the run directory if ``config.out``.
+
+  ``resume`` continues from the latest checkpoint; ``without_buffers`` accepts one saved with
+  ``checkpoint_buffers=False``: the buffers restart empty and the next ``start_steps`` (at
+  least one chunk) are collected with random actions, without updates, as at a run's start.
+  """
   from tapjax import checkpoint, plotting
 
   config = resolve(config)
@@ -326,8 +333,11 @@ def run(config: TrainConfig, resume: bool = False) -> RunResult:
   metrics_rows: list[dict[str, Any]] = []
   wall_offset = 0.0
   step = 0
+  refill_until = 0  # random-action collection (no updates) up to here, after a buffer-less resume
   if resume:
-    states, step = checkpoint.restore_latest(out / "checkpoints", states)
+    states, step = checkpoint.restore_latest(out / "checkpoints", states, without_buffers)
+    if step and int(np.max(jax.device_get(states.replay.size))) == 0:  # buffers were left out
+      refill_until = step + max(config.start_steps, config.chunk_steps)
     evals = [r for r in _read_csv(out / "evals.csv") if r["step"] <= step]
     metrics_rows = [r for r in _read_csv(out / "metrics.csv") if r["step"] <= step]
     wall_offset = max([r["wall_time"] for r in evals], default=0.0)
@@ -355,7 +365,10 @@ def run(config: TrainConfig, resume: bool = False) -> RunResult:
   stop = _StopOnSignal()
   try:
     while step < config.steps:
-      states, m = advance(compiled, config, states, step)
+      if step < refill_until:
+        states, m = compiled.collect_chunk(states)
+      else:
+        states, m = advance(compiled, config, states, step)
       step += config.chunk_steps
       m = jax.device_get(m)
       finite = np.asarray(m.pop("finite"))
@@ -376,7 +389,9 @@ def run(config: TrainConfig, resume: bool = False) -> RunResult:
           _write_csv(out / "metrics.csv", metrics_rows)
       if out is not None and config.checkpoint_every and step % config.checkpoint_every == 0:
         _write_csv(out / "metrics.csv", metrics_rows)
-        checkpoint.save(out / "checkpoints", step, states, config.keep_checkpoints)
+        checkpoint.save(
+          out / "checkpoints", step, states, config.keep_checkpoints, config.checkpoint_buffers
+        )
       if out is not None and config.potential_every and step % config.potential_every == 0:
         save_potential(out, step, states.agent.target_params)
       if bar is not None:
@@ -393,7 +408,9 @@ def run(config: TrainConfig, resume: bool = False) -> RunResult:
     _write_csv(out / "evals.csv", evals)
     _write_csv(out / "metrics.csv", metrics_rows)
     if step not in checkpoint.steps(out / "checkpoints"):
-      checkpoint.save(out / "checkpoints", step, states, config.keep_checkpoints)
+      checkpoint.save(
+        out / "checkpoints", step, states, config.keep_checkpoints, config.checkpoint_buffers
+      )
     if step not in checkpoint.steps(out / POTENTIALS_DIR):
       save_potential(out, step, states.agent.target_params)
     plotting.learning_curve(

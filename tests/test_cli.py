@@ -146,3 +146,25 @@ def test_sigterm_saves_a_checkpoint_and_resume_matches(tmp_path, capsys, monkeyp
   monkeypatch.setattr(train_lib, "advance", real_advance)
   main(["train", "--resume", str(cut), "--no-progress"])
   assert _eval_rows(cut) == _eval_rows(full)
+
+
+def test_checkpoints_without_buffers_resume_only_with_the_flag(tmp_path, capsys):
+  from tapjax import checkpoint
+
+  out = tmp_path / "run"
+  flags = [*TINY_FLAGS, "--checkpoint-every", "40", "--no-checkpoint-buffers"]
+  main(["train", *flags, "--out", str(out)])
+  assert (out / "checkpoints" / "40").is_dir()
+  import shutil
+
+  shutil.rmtree(out / "checkpoints" / "80")  # as if killed after the step-40 checkpoint
+  with pytest.raises(SystemExit) as e:
+    main(["train", "--resume", str(out), "--no-progress"])
+  assert e.value.code == 2
+  assert "holds no replay buffers (saved with --no-checkpoint-buffers)" in capsys.readouterr().err
+  main(["train", "--resume", str(out), "--resume-without-buffers", "--no-progress"])
+  assert checkpoint.steps(out / "checkpoints")[-1] == 80
+  with (out / "metrics.csv").open() as f:
+    rows = [r for r in csv.DictReader(f) if r["seed"] == "0"]
+  # 40 -> 60 refills with random actions (no updates: no critic loss), 60 -> 80 trains again.
+  assert [r["critic_loss"] == "nan" for r in rows] == [True, False, True, False]
