@@ -1,6 +1,8 @@
 """Every task traces with its recorded sizes and impl="jax", one per model runs under jit;
 truncation keeps the true s'."""
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,8 +13,9 @@ from tapjax.envs import TASKS, load_playground, make_env, task_spec
 
 # One task per MuJoCo model is compiled and run; the other tasks of a domain share its physics
 # and differ in reward/initial-state code, which tracing (eval_shape) checks without an XLA
-# compile. Compiling all 25 took most of the suite's time.
-RUN_UNDER_JIT = {
+# compile. Compiling all 25 took most of the suite's time; TAPJAX_ALL_TASKS=1 compiles and
+# steps every task.
+ONE_PER_MODEL = {
   "acrobot_swingup",
   "ball_in_cup",
   "cartpole_balance",
@@ -27,6 +30,7 @@ RUN_UNDER_JIT = {
   "swimmer_swimmer6",
   "walker_walk",
 }
+RUN_UNDER_JIT = set(TASKS) if os.environ.get("TAPJAX_ALL_TASKS") == "1" else ONE_PER_MODEL
 
 
 def _reset_and_step(env):
@@ -52,8 +56,8 @@ def test_task_traces_with_its_recorded_sizes(task):
 
 def test_every_domain_is_compiled():
   domains = {task.split("_")[0] for task in TASKS}
-  assert {task.split("_")[0] for task in RUN_UNDER_JIT} == domains
-  assert RUN_UNDER_JIT <= set(TASKS)
+  assert {task.split("_")[0] for task in ONE_PER_MODEL} == domains
+  assert ONE_PER_MODEL <= set(TASKS)
 
 
 @pytest.mark.parametrize("task", sorted(RUN_UNDER_JIT))
