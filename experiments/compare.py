@@ -13,6 +13,7 @@ mean ± 95% t-interval per evaluation, and per-seed AUC and steps to the thresho
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -46,6 +47,8 @@ def run_variant(args) -> None:
   resume = bool(checkpoint.steps(out / "checkpoints"))
   if resume:  # the saved config is the run's; refuse a different one
     saved = TrainConfig.from_dict(json.loads((out / "config.json").read_text()))
+    # A run started before the compact replay layout keeps its two-array buffers.
+    config = dataclasses.replace(config, compact_replay=saved.compact_replay)
     if saved != config:
       raise SystemExit(f"{out} holds a different config; remove it or pass the same flags")
   result = run(config, resume=resume)

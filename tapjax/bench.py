@@ -72,11 +72,6 @@ def update_flops(config: TrainConfig, obs_dim: int, action_dim: int) -> float:
   return 2.0 * b * macs
 
 
-def replay_bytes_per_transition(obs_dim: int, action_dim: int) -> int:
-  """float32 obs_tm1, a_tm1, r_t, discount_t, obs_t."""
-  return 4 * (2 * obs_dim + action_dim + 2)
-
-
 # ----------------------------------------------------------------------------- timing
 
 
@@ -150,7 +145,8 @@ def updates(config: TrainConfig, seeds: int, n: int = 20, reps: int = 3) -> dict
 
   def init(key):
     k_agent, k_data = jax.random.split(key)
-    buf = replay_lib.init(rows, spec.obs_dim, spec.action_dim)
+    # Random rows in the run's layout (compact: one long segment, obs_t = the next row's).
+    buf = replay_lib.init(rows, spec.obs_dim, spec.action_dim, config.compact_replay)
     fill = jax.random.uniform(k_data, (rows, 2 * spec.obs_dim + spec.action_dim + 1))
     o, a = spec.obs_dim, spec.action_dim
     buf = buf.replace(
@@ -158,9 +154,12 @@ def updates(config: TrainConfig, seeds: int, n: int = 20, reps: int = 3) -> dict
       a_tm1=fill[:, o : o + a] * 2 - 1,
       r_t=fill[:, o + a],
       discount_t=jnp.ones(rows),
-      obs_t=fill[:, o + a + 1 :],
       size=jnp.asarray(rows, jnp.int32),
     )
+    if config.compact_replay:
+      buf = buf.replace(tail=fill[0, o + a + 1 :])
+    else:
+      buf = buf.replace(obs_t=fill[:, o + a + 1 :])
     return agent.init(k_agent), buf, key
 
   def run_updates(carry):
@@ -300,6 +299,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
   import jax
 
+  from tapjax import replay as replay_lib
   from tapjax.config import validate
   from tapjax.envs import task_spec
 
@@ -313,7 +313,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     "machine": f"{platform.processor() or platform.machine()}, {jax.device_count()} "
     f"{jax.default_backend()} device(s), {len(__import__('os').sched_getaffinity(0))} cores",
     "date": time.strftime("%Y-%m-%d"),
-    "replay_bytes_per_transition": replay_bytes_per_transition(spec.obs_dim, spec.action_dim),
+    "replay_bytes_per_transition": replay_lib.bytes_per_transition(
+      spec.obs_dim, spec.action_dim, base.compact_replay
+    ),
   }
   t_all = time.perf_counter()
   result["gemm_gflops"] = gemm_rate()

@@ -78,6 +78,10 @@ class TrainConfig:
   """Allow writing into an existing --out directory (its contents are replaced)."""
   checkpoint_every: int = 0
   """Checkpoint the full train state every this many steps (0: only at the end)."""
+  compact_replay: bool = True
+  """Store each observation once in the replay buffer (365 instead of 628 bytes per transition
+  at humanoid sizes; samples are bit-identical). Runs saved before this field existed hold the
+  two-array layout and resume with it."""
   checkpoint_buffers: bool = True
   """Include the replay buffers in checkpoints (they dominate its size: 52 B per transition at
   cartpole sizes, 628 B at humanoid's, i.e. 0.58 GiB per seed at 1e6); without them a resume
@@ -100,6 +104,8 @@ class TrainConfig:
     unknown = set(data) - fields
     if unknown:
       raise TapjaxError(f"unknown config fields {sorted(unknown)}; valid: {sorted(fields)}")
+    if "compact_replay" not in data:  # saved before the compact layout: two-array buffers
+      data = {**data, "compact_replay": False}
     if "hidden" in data:
       data = {**data, "hidden": tuple(data["hidden"])}
     return cls(**data)

@@ -2,6 +2,16 @@
 
 Only environment data is stored. Shaped rewards are computed from the params of the moment a
 batch is used (TAP paper Eqs. 6-7), so nothing derived from a network ever enters the buffer.
+
+Two layouts hold the same transitions and return bit-identical samples:
+
+* ``CompactReplayState`` (the default) stores each observation once. Row i holds ``obs_tm1``;
+  its ``obs_t`` is row i+1's ``obs_tm1``, except where row i+1 starts a new segment (the env
+  was reset in between: a time limit or a physics fault), when the true ``obs_t`` of row i is
+  in a small ring ``side`` of segment ends, and for the newest row, whose ``obs_t`` is ``tail``.
+  At humanoid sizes that is 365 bytes per transition instead of 628.
+* ``ReplayState`` stores ``obs_tm1`` and ``obs_t`` per row; runs made before the compact layout
+  existed hold it in their checkpoints (``TrainConfig.compact_replay=False``).
 """
 
 from __future__ import annotations
@@ -12,6 +22,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from tapjax.envs import Transition
+
+FAULT_SLACK = 1024
+"""Segment-end slots beyond one per episode: physics faults end a segment early."""
 
 
 @struct.dataclass
@@ -25,48 +38,92 @@ class ReplayState:
   size: chex.Array  # [] int32, number of stored transitions
 
 
-def init(capacity: int, obs_dim: int, action_dim: int) -> ReplayState:
+@struct.dataclass
+class CompactReplayState:
+  obs_tm1: chex.Array  # [capacity, obs_dim]
+  a_tm1: chex.Array  # [capacity, action_dim]
+  r_t: chex.Array  # [capacity]
+  discount_t: chex.Array  # [capacity]
+  start: chex.Array  # [capacity] bool: the row before this one ends a segment
+  link: chex.Array  # [capacity] int32: for a start row, the side slot of that segment end
+  side: chex.Array  # [slots, obs_dim]: obs_t of segment-ending rows
+  side_owner: chex.Array  # [slots] int32: the start row that links to each slot
+  tail: chex.Array  # [obs_dim]: obs_t of the newest row
+  side_pos: chex.Array  # [] int32, next side slot
+  overflow: chex.Array  # [] bool: a live side slot was overwritten (too many faults)
+  pos: chex.Array  # [] int32, next write index
+  size: chex.Array  # [] int32, number of stored transitions
+
+
+def side_slots(capacity: int, episode_length: int) -> int:
+  """Segment ends a compact buffer can hold: one per episode, plus ``FAULT_SLACK``."""
+  return min(capacity + 1, capacity // episode_length + 2 + FAULT_SLACK)
+
+
+def bytes_per_transition(obs_dim: int, action_dim: int, compact: bool = True) -> int:
+  """Bytes per stored transition (the compact layout's side ring not counted: it is per run)."""
+  if compact:  # float32 obs_tm1, a_tm1, r_t, discount_t; bool start; int32 link
+    return 4 * (obs_dim + action_dim + 2) + 1 + 4
+  return 4 * (2 * obs_dim + action_dim + 2)
+
+
+def init(
+  capacity: int, obs_dim: int, action_dim: int, compact: bool = False, episode_length: int = 1000
+) -> ReplayState | CompactReplayState:
   z = lambda *shape: jnp.zeros(shape, jnp.float32)  # noqa: E731
+  zi = lambda *shape: jnp.zeros(shape, jnp.int32)  # noqa: E731
+  if compact:
+    slots = side_slots(capacity, episode_length)
+    return CompactReplayState(
+      obs_tm1=z(capacity, obs_dim),
+      a_tm1=z(capacity, action_dim),
+      r_t=z(capacity),
+      discount_t=z(capacity),
+      start=jnp.zeros((capacity,), bool),
+      link=zi(capacity),
+      side=z(slots, obs_dim),
+      side_owner=jnp.full((slots,), -1, jnp.int32),
+      tail=z(obs_dim),
+      side_pos=zi(),
+      overflow=jnp.zeros((), bool),
+      pos=zi(),
+      size=zi(),
+    )
   return ReplayState(
     obs_tm1=z(capacity, obs_dim),
     a_tm1=z(capacity, action_dim),
     r_t=z(capacity),
     discount_t=z(capacity),
     obs_t=z(capacity, obs_dim),
-    pos=jnp.zeros((), jnp.int32),
-    size=jnp.zeros((), jnp.int32),
+    pos=zi(),
+    size=zi(),
   )
 
 
-def add(state: ReplayState, transition: Transition, valid: chex.Array) -> ReplayState:
-  """Writes one transition at ``pos`` if ``valid``; an invalid one leaves the buffer unchanged."""
-  capacity = state.r_t.shape[0]
-
-  def put(buf, x):
-    return buf.at[state.pos].set(jnp.where(valid, x, buf[state.pos]))
-
-  inc = valid.astype(jnp.int32)
-  return ReplayState(
-    obs_tm1=put(state.obs_tm1, transition.obs_tm1),
-    a_tm1=put(state.a_tm1, transition.a_tm1),
-    r_t=put(state.r_t, transition.r_t),
-    discount_t=put(state.discount_t, transition.discount_t),
-    obs_t=put(state.obs_t, transition.obs_t),
-    pos=(state.pos + inc) % capacity,
-    size=jnp.minimum(state.size + inc, capacity),
-  )
-
-
-def sample(state: ReplayState, key: chex.Array, batch_size: int) -> Transition:
-  """Uniform sample with replacement from the stored transitions (as the TD3 authors' code)."""
-  idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))
+def _rows(state: ReplayState | CompactReplayState, idx: chex.Array) -> Transition:
+  """The stored transitions at ``idx`` (committed rows only)."""
+  if isinstance(state, ReplayState):
+    obs_t = state.obs_t[idx]
+  else:
+    capacity = state.r_t.shape[0]
+    nxt = (idx + 1) % capacity
+    newest = idx == (state.pos - 1) % capacity
+    ended = state.start[nxt][:, None]
+    following = jnp.where(ended, state.side[state.link[nxt]], state.obs_tm1[nxt])
+    obs_t = jnp.where(newest[:, None], state.tail, following)
   return Transition(
     obs_tm1=state.obs_tm1[idx],
     a_tm1=state.a_tm1[idx],
     r_t=state.r_t[idx],
     discount_t=state.discount_t[idx],
-    obs_t=state.obs_t[idx],
+    obs_t=obs_t,
   )
+
+
+def sample(state: ReplayState | CompactReplayState, key: chex.Array, batch_size: int) -> Transition:
+  """Uniform sample with replacement from the stored transitions (as the TD3 authors' code)."""
+  idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))
+  return _rows(state, idx)
 
 
 # ---------------------------------------------------------------- chunk-local staging
@@ -84,7 +141,7 @@ def sample(state: ReplayState, key: chex.Array, batch_size: int) -> Transition:
 
 @struct.dataclass
 class Staging:
-  """Up to K transitions of the current chunk, not yet in the buffer."""
+  """Up to K transitions of the current chunk, not yet in the buffer (both obs per row)."""
 
   data: Transition  # leaves [K, ...]
   count: chex.Array  # [] int32, rows written
@@ -105,7 +162,7 @@ def stage_add(stage: Staging, transition: Transition, valid: chex.Array) -> Stag
 
 
 def sample_staged(
-  state: ReplayState, stage: Staging, key: chex.Array, batch_size: int
+  state: ReplayState | CompactReplayState, stage: Staging, key: chex.Array, batch_size: int
 ) -> Transition:
   """``sample`` of the buffer as it would be after adding the staged rows; ``state`` is only
   read. Needs K <= capacity (``TrainConfig`` checks chunk_steps against the capacity)."""
@@ -116,30 +173,79 @@ def sample_staged(
   staged = offset < stage.count
   j = jnp.where(staged, offset, 0)
 
-  def read(buf, st):
-    mask = staged.reshape((-1,) + (1,) * (buf.ndim - 1))
-    return jnp.where(mask, st[j], buf[idx])
+  def pick(big, st):
+    mask = staged.reshape((-1,) + (1,) * (big.ndim - 1))
+    return jnp.where(mask, st[j], big)
 
-  big = Transition(state.obs_tm1, state.a_tm1, state.r_t, state.discount_t, state.obs_t)
-  return jax.tree.map(read, big, stage.data)
+  # A committed row's obs_t never reads a staged row: only the newest committed row is
+  # followed by one, and its obs_t is kept apart (obs_t, or the compact layout's tail).
+  return jax.tree.map(pick, _rows(state, idx), stage.data)
 
 
-def commit(state: ReplayState, stage: Staging) -> ReplayState:
+def _bits(x: chex.Array) -> chex.Array:
+  return jax.lax.bitcast_convert_type(x, jnp.int32)
+
+
+def commit(
+  state: ReplayState | CompactReplayState, stage: Staging
+) -> ReplayState | CompactReplayState:
   """Writes the staged rows at pos, pos+1, ... (mod capacity) in one scatter per array."""
   capacity = state.r_t.shape[0]
   k = stage.data.r_t.shape[0]
   j = jnp.arange(k)
-  idx = jnp.where(j < stage.count, (state.pos + j) % capacity, capacity)  # unused: dropped
+  written = j < stage.count
+  idx = jnp.where(written, (state.pos + j) % capacity, capacity)  # unused: dropped
+  data = stage.data
 
   def put(buf, rows):
     return buf.at[idx].set(rows, mode="drop")
 
-  return ReplayState(
-    obs_tm1=put(state.obs_tm1, stage.data.obs_tm1),
-    a_tm1=put(state.a_tm1, stage.data.a_tm1),
-    r_t=put(state.r_t, stage.data.r_t),
-    discount_t=put(state.discount_t, stage.data.discount_t),
-    obs_t=put(state.obs_t, stage.data.obs_t),
+  common = dict(
+    obs_tm1=put(state.obs_tm1, data.obs_tm1),
+    a_tm1=put(state.a_tm1, data.a_tm1),
+    r_t=put(state.r_t, data.r_t),
+    discount_t=put(state.discount_t, data.discount_t),
     pos=(state.pos + stage.count) % capacity,
     size=jnp.minimum(state.size + stage.count, capacity),
   )
+  if isinstance(state, ReplayState):
+    return ReplayState(obs_t=put(state.obs_t, data.obs_t), **common)
+
+  # Compact: a staged row starts a segment unless its obs_tm1 is bit-for-bit the obs_t of the
+  # row before it (then reading that obs_t from this row is exact); a start row records the
+  # previous row's obs_t in the next side slot.
+  slots = state.side.shape[0]
+  prev_obs_t = jnp.concatenate([state.tail[None], data.obs_t[:-1]])
+  same = jnp.all(_bits(data.obs_tm1) == _bits(prev_obs_t), axis=-1)
+  start = written & ~same
+  n_before = jnp.cumsum(start) - start
+  slot = (state.side_pos + n_before) % slots
+  slot_idx = jnp.where(start, slot, slots)  # non-start rows write no slot
+  link = put(state.link, jnp.where(start, slot, 0))
+  start_arr = put(state.start, start)
+  # A slot being reused must not still be linked from a live row (other than its new owner).
+  old_owner = state.side_owner[slot]
+  new_owner = (state.pos + j) % capacity
+  live = (old_owner >= 0) & (old_owner != new_owner)
+  owner_row = jnp.where(live, old_owner, 0)
+  still_linked = live & start_arr[owner_row] & (link[owner_row] == slot)
+  last = jnp.maximum(stage.count - 1, 0)
+  return CompactReplayState(
+    start=start_arr,
+    link=link,
+    side=state.side.at[slot_idx].set(prev_obs_t, mode="drop"),
+    side_owner=state.side_owner.at[slot_idx].set(new_owner, mode="drop"),
+    tail=jnp.where(stage.count > 0, data.obs_t[last], state.tail),
+    side_pos=(state.side_pos + jnp.sum(start)) % slots,
+    # More segment ends in one commit than slots would also reuse a slot: flag that too.
+    overflow=state.overflow | jnp.any(start & still_linked) | (jnp.sum(start) > slots),
+    **common,
+  )
+
+
+def add(
+  state: ReplayState | CompactReplayState, transition: Transition, valid: chex.Array
+) -> ReplayState | CompactReplayState:
+  """Writes one transition at ``pos`` if ``valid``; an invalid one leaves the buffer unchanged."""
+  obs_dim, action_dim = state.obs_tm1.shape[1], state.a_tm1.shape[1]
+  return commit(state, stage_add(stage_init(1, obs_dim, action_dim), transition, valid))

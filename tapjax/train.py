@@ -31,7 +31,7 @@ from tapjax.errors import Interrupted, TapjaxError
 from tapjax.evaluate import make_evaluate
 from tapjax.potentials import get_potential
 from tapjax.priors import POTENTIALS_DIR, Prior, load_prior, save_potential
-from tapjax.replay import ReplayState
+from tapjax.replay import CompactReplayState, ReplayState
 
 LOOP_METRICS = ("train_return", "nan_resets")
 
@@ -47,7 +47,7 @@ class TrainState:
   """Everything one seed's training needs. Arrays only; vmapped runs add a leading seed axis."""
 
   agent: Any  # agent state: params, targets, optimizer states
-  replay: ReplayState
+  replay: ReplayState | CompactReplayState
   env: EnvState
   prior: Any  # frozen potential params (TAP-Same/Cross), or None
   key: chex.Array  # [2] uint32
@@ -90,7 +90,9 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
     key, k_agent, k_env = jax.random.split(key, 3)
     return TrainState(
       agent=agent.init(k_agent),
-      replay=replay_lib.init(config.capacity, env.obs_dim, env.action_dim),
+      replay=replay_lib.init(
+        config.capacity, env.obs_dim, env.action_dim, config.compact_replay, env.episode_length
+      ),
       env=env.reset(k_env),
       prior=prior_params,
       key=key,
@@ -120,12 +122,16 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
     return jnp.where(ended > 0, jnp.sum(infos.episode_return) / jnp.maximum(ended, 1), jnp.nan)
 
   def collect_chunk(ts: TrainState):
-    def body(ts, _):
+    def body(carry, _):
+      ts, stage = carry
       key, k_act = jax.random.split(ts.key)
       ts, transition, info = env_step(ts.replace(key=key), k_act, random_actions=True)
-      return ts.replace(replay=replay_lib.add(ts.replay, transition, info.valid)), info
+      return (ts, replay_lib.stage_add(stage, transition, info.valid)), info
 
-    ts, infos = jax.lax.scan(body, ts, None, length=k)
+    buffer = ts.replay
+    stage = replay_lib.stage_init(k, env.obs_dim, env.action_dim)
+    (ts, stage), infos = jax.lax.scan(body, (ts.replace(replay=None), stage), None, length=k)
+    ts = ts.replace(replay=replay_lib.commit(buffer, stage))
     nan = jnp.full((), jnp.nan)
     metrics = {name: nan for name in metric_names}
     metrics.update(train_return=episode_stats(infos), nan_resets=ts.nan_resets)
@@ -202,9 +208,17 @@ def compile_trainer(trainer: Trainer) -> CompiledTrainer:
   )
 
 
-def advance(compiled: CompiledTrainer, config: TrainConfig, states: TrainState, step: int):
-  """Runs one chunk starting at env step ``step`` (a Python int): collect or train."""
-  if step < config.start_steps:
+def advance(
+  compiled: CompiledTrainer,
+  config: TrainConfig,
+  states: TrainState,
+  step: int,
+  refill_until: int = 0,
+):
+  """Runs one chunk starting at env step ``step`` (a Python int): random-action collection
+  before ``start_steps`` (and before ``refill_until``, after a buffer-less resume), else
+  training."""
+  if step < max(config.start_steps, refill_until):
     return compiled.collect_chunk(states)
   return compiled.train_chunk(states)
 
@@ -365,10 +379,7 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
   stop = _StopOnSignal()
   try:
     while step < config.steps:
-      if step < refill_until:
-        states, m = compiled.collect_chunk(states)
-      else:
-        states, m = advance(compiled, config, states, step)
+      states, m = advance(compiled, config, states, step, refill_until)
       step += config.chunk_steps
       m = jax.device_get(m)
       finite = np.asarray(m.pop("finite"))
@@ -380,6 +391,14 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
         if out is not None:
           _write_csv(out / "metrics.csv", metrics_rows)
         raise _nonfinite_error(out, step, seeds[~finite])
+      if isinstance(states.replay, CompactReplayState):
+        overflow = np.asarray(jax.device_get(states.replay.overflow))
+        if overflow.any():
+          raise TapjaxError(
+            f"replay buffer of seed(s) {', '.join(map(str, seeds[overflow].tolist()))} lost "
+            f"episode boundaries at step {step}: more than {replay_lib.FAULT_SLACK} physics "
+            "faults within its window; rerun with --no-compact-replay"
+          )
       if step % config.eval_every == 0 or step == config.steps:
         last_eval = do_eval(states, step)
         if bar is None:

@@ -1,9 +1,12 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from tapjax import replay
 from tapjax.envs import Transition
+
+LAYOUTS = pytest.mark.parametrize("compact", [False, True], ids=["full", "compact"])
 
 
 def _t(i):
@@ -16,18 +19,25 @@ def _t(i):
   )
 
 
-def test_fifo_wraparound_and_invalid_skips():
-  buf = replay.init(3, 2, 1)
+def _all_rows(buf):
+  return replay._rows(buf, jnp.arange(buf.r_t.shape[0]))
+
+
+@LAYOUTS
+def test_fifo_wraparound_and_invalid_skips(compact):
+  buf = replay.init(3, 2, 1, compact)
   for i in range(5):
     buf = replay.add(buf, _t(i), jnp.bool_(True))
   buf = replay.add(buf, _t(99), jnp.bool_(False))
   assert int(buf.size) == 3 and int(buf.pos) == 2
-  np.testing.assert_array_equal(buf.r_t, [3.0, 4.0, 2.0])
-  np.testing.assert_array_equal(buf.obs_t[:, 0], [3.5, 4.5, 2.5])
+  rows = _all_rows(buf)
+  np.testing.assert_array_equal(rows.r_t, [3.0, 4.0, 2.0])
+  np.testing.assert_array_equal(rows.obs_t[:, 0], [3.5, 4.5, 2.5])
 
 
-def test_sample_only_stored_rows():
-  buf = replay.init(10, 2, 1)
+@LAYOUTS
+def test_sample_only_stored_rows(compact):
+  buf = replay.init(10, 2, 1, compact)
   for i in range(4):
     buf = replay.add(buf, _t(i + 1), jnp.bool_(True))
   batch = replay.sample(buf, jax.random.PRNGKey(0), 256)
@@ -36,9 +46,10 @@ def test_sample_only_stored_rows():
   np.testing.assert_array_equal(batch.obs_t[:, 0], batch.r_t + 0.5)
 
 
-def test_staged_sampling_and_commit_match_adding_step_by_step():
+@LAYOUTS
+def test_staged_sampling_and_commit_match_adding_step_by_step(compact):
   # A buffer near wrap-around, then a chunk of 5 transitions, one of them invalid (a fault).
-  buf = replay.init(7, 2, 1)
+  buf = replay.init(7, 2, 1, compact)
   for i in range(5):
     buf = replay.add(buf, _t(i), jnp.bool_(True))
   stage = replay.stage_init(5, 2, 1)
@@ -53,3 +64,82 @@ def test_staged_sampling_and_commit_match_adding_step_by_step():
   assert int(stage.count) == 4
   jax.tree.map(np.testing.assert_array_equal, replay.commit(buf, stage), stepwise)
   assert int(stepwise.pos) == 2 and int(stepwise.size) == 7  # it wrapped
+
+
+def _episodes(n, obs_dim=3, episode=6, fault_every=17, seed=0):
+  """A stream of ``n`` env transitions as the env produces them: contiguous observations
+  within an episode, a fresh random obs after each time limit (every ``episode`` steps) and
+  after each fault (every ``fault_every`` steps; the faulty transition is marked invalid)."""
+  rng = np.random.default_rng(seed)
+  obs, t, out = rng.normal(size=obs_dim), 0, []
+  for i in range(n):
+    nxt = rng.normal(size=obs_dim)
+    valid = (i + 1) % fault_every != 0
+    tr = Transition(
+      jnp.asarray(obs, jnp.float32),
+      jnp.asarray(rng.uniform(-1, 1, size=1), jnp.float32),
+      jnp.float32(rng.uniform()),
+      jnp.float32(1.0),
+      jnp.asarray(nxt if valid else np.full(obs_dim, np.nan), jnp.float32),
+    )
+    out.append((tr, valid))
+    t += 1
+    if not valid or t == episode:
+      obs, t = rng.normal(size=obs_dim), 0
+    else:
+      obs = nxt
+  return out
+
+
+def test_compact_layout_returns_the_same_samples_as_storing_both_observations():
+  # Episodes end (time limit) every 6 steps, faults drop a transition every 17; capacity 40
+  # wraps 3 times; chunks of 7 are staged, sampled from and committed.
+  capacity, k = 40, 7
+  full = replay.init(capacity, 3, 1, compact=False)
+  compact = replay.init(capacity, 3, 1, compact=True, episode_length=6)
+  stream = _episodes(140)
+  for c in range(0, len(stream), k):
+    stage = replay.stage_init(k, 3, 1)
+    for i, (tr, valid) in enumerate(stream[c : c + k]):
+      stage = replay.stage_add(stage, tr, jnp.bool_(valid))
+      key = jax.random.PRNGKey(c + i)
+      want = replay.sample_staged(full, stage, key, 128)
+      got = replay.sample_staged(compact, stage, key, 128)
+      jax.tree.map(np.testing.assert_array_equal, got, want)
+    full, compact = replay.commit(full, stage), replay.commit(compact, stage)
+    jax.tree.map(np.testing.assert_array_equal, _all_rows(compact), _all_rows(full))
+  assert int(compact.size) == capacity and not bool(compact.overflow)
+  per_row = compact.obs_tm1.nbytes + compact.a_tm1.nbytes + compact.r_t.nbytes
+  per_row += compact.discount_t.nbytes + compact.start.nbytes + compact.link.nbytes
+  assert per_row == capacity * replay.bytes_per_transition(3, 1, compact=True)
+
+
+def _stage(obs_tm1, obs_t):
+  n = obs_tm1.shape[0]
+  data = Transition(
+    jnp.asarray(obs_tm1, jnp.float32)[:, None],
+    jnp.zeros((n, 1)),
+    jnp.zeros(n),
+    jnp.ones(n),
+    jnp.asarray(obs_t, jnp.float32)[:, None],
+  )
+  return replay.Staging(data=data, count=jnp.asarray(n, jnp.int32))
+
+
+@pytest.mark.parametrize("episode,chunk", [(3, 100), (1, 100), (1, 3000)])
+def test_compact_layout_flags_lost_segment_ends_and_only_those(episode, chunk):
+  # capacity 3000 with 1000-step episodes: 3 + 2 + FAULT_SLACK side slots. Episodes of 3
+  # steps (1000 live segment ends) fit; a reset after every step (3000) does not, whether the
+  # ends arrive over many commits or in one.
+  capacity = 3000
+  buf = replay.init(capacity, 1, 1, compact=True, episode_length=1000)
+  assert buf.side.shape[0] == 3 + 2 + replay.FAULT_SLACK
+  t = np.arange(2 * capacity, dtype=np.float32)
+  obs_t = t + 0.5
+  obs_tm1 = np.where(t % episode == 0, -t, t - 0.5)  # a fresh obs at each episode start
+  for c in range(0, len(t), chunk):
+    buf = replay.commit(buf, _stage(obs_tm1[c : c + chunk], obs_t[c : c + chunk]))
+  assert bool(buf.overflow) == (episode == 1)
+  if episode == 3:
+    rows = _all_rows(buf)
+    np.testing.assert_array_equal(rows.obs_t[:, 0], obs_t[capacity:])

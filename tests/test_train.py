@@ -80,3 +80,22 @@ def test_learning_step_changes_params_and_fills_buffer(tiny_compiled):
   assert np.isnan(metrics[0]["critic_loss"]).all()  # collect chunk: no losses
   assert np.isfinite(metrics[-1]["critic_loss"]).all()
   assert np.isfinite(metrics[-1]["shaping_mean"]).all()
+
+
+def test_compact_replay_trains_exactly_as_the_two_array_layout(tiny_compiled):
+  """Storing each observation once changes memory, not training: 4 chunks (2 episode ends)
+  give the same agent, env and transitions as the layout that stores obs_t per row."""
+  import dataclasses
+
+  from tapjax import replay
+  from tapjax.train import compile_trainer, make_trainer
+
+  assert TINY.compact_replay
+  full = compile_trainer(make_trainer(dataclasses.replace(TINY, compact_replay=False)))
+  a, _ = _train(tiny_compiled, [0, 1], chunks=4)
+  b, _ = _train(full, [0, 1], chunks=4)
+  assert isinstance(a.replay, replay.CompactReplayState)
+  assert isinstance(b.replay, replay.ReplayState)
+  assert _max_abs_diff((a.agent, a.env, a.key), (b.agent, b.env, b.key)) == 0.0
+  rows = jax.vmap(lambda r: replay._rows(r, jnp.arange(TINY.capacity)))
+  assert _max_abs_diff(rows(a.replay), rows(b.replay)) == 0.0
