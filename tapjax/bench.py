@@ -13,9 +13,10 @@ Prints a table and writes ``benchmarks/<task>.json`` and ``benchmarks/<task>.md`
 * the update's useful GFLOP/s (``update_flops``: the matmuls the algorithm needs) as a fraction
   of the large-GEMM rate measured in the same run; XLA's own FLOP count is printed beside it.
 
-Timings are medians of repeated calls after a warm-up call; compile time is the first call's
-time minus one steady call. The persistent compilation cache is off here, so compile times are
-cold.
+Timings are medians of repeated calls after a warm-up call. Compile time is the ahead-of-time
+lowering and compilation of ``train_chunk`` (done before the buffers are allocated, as ``run``
+does); init time is ``init``'s first call (its compile plus allocating the buffers). The
+persistent compilation cache is off here, so compile times are cold.
 """
 
 from __future__ import annotations
@@ -198,19 +199,24 @@ def end_to_end(config: TrainConfig, chunks: int = 2) -> dict[str, Any]:
 
   config = resolve(config)
   compiled = compile_trainer(make_trainer(config))
+  seeds = np.arange(config.seeds, dtype=np.int32)
+  # Compiled ahead of time, before the buffers exist, as ``tapjax.train.run`` does.
   t0 = time.perf_counter()
-  box = [jax.block_until_ready(compiled.init(np.arange(config.seeds, dtype=np.int32)))]
+  train_chunk = compiled.train_chunk.lower(jax.eval_shape(compiled.init, seeds)).compile()
+  compile_s = time.perf_counter() - t0
+  t0 = time.perf_counter()
+  box = [jax.block_until_ready(compiled.init(seeds))]
   init_s = time.perf_counter() - t0
 
   def call():
-    box[0], m = compiled.train_chunk(box[0])
+    box[0], m = train_chunk(box[0])
     jax.block_until_ready(box[0])
     box.append(m)
 
-  first, t = _median_time(call, chunks)
+  _, t = _median_time(call, chunks)
   return {
     "seed_steps_per_s": config.seeds * config.chunk_steps / t,
-    "compile_s": first - t,
+    "compile_s": compile_s,
     "init_s": init_s,
     "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
     "critic_loss_finite": bool(np.isfinite(np.asarray(box[-1]["critic_loss"])).all()),
@@ -266,20 +272,31 @@ def _table(result: dict[str, Any]) -> str:
       f"{e['compile_s']:.1f} | {e['init_s']:.1f} | {e['peak_rss_gib']:.2f} | "
       f"{e['buffer_size']:.0e} |"
     )
+  if "section_s" in r:
+    parts = ", ".join(f"{k} {v:.0f} s" for k, v in r["section_s"].items())
+    lines += ["", f"Benchmark wall time {r['wall_s']:.0f} s ({parts})."]
   return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
   parser = argparse.ArgumentParser(prog="tapjax bench", description=__doc__.split("\n\n")[0])
   parser.add_argument("--task", default="humanoid_walk")
-  parser.add_argument("--seeds", type=int, nargs="+", default=[1, 10])
+  parser.add_argument(
+    "--full",
+    action="store_true",
+    help="also the 1-env/1-seed rows and more end-to-end runs (about 3x the default's time)",
+  )
+  parser.add_argument(
+    "--seeds", type=int, nargs="+", default=None, help="default: 10 (--full: 1 10)"
+  )
   parser.add_argument("--algos", nargs="+", default=["td3", "d4pg"], help="update-only algos")
   parser.add_argument("--shapings", nargs="+", default=["base", "tap-self"])
   parser.add_argument(
     "--e2e",
     nargs="+",
-    default=["td3:base:10", "td3:tap-self:10", "td3:base:1"],
-    help="end-to-end runs as algo:shaping:seeds",
+    default=None,
+    help="end-to-end runs as algo:shaping:seeds; default td3:base:10 td3:tap-self:10 (--full "
+    "adds td3:base:1 d4pg:base:10 d4pg:tap-self:10)",
   )
   parser.add_argument("--chunk-steps", type=int, default=100, help="env steps per timed call")
   parser.add_argument("--chunks", type=int, default=2, help="timed calls after the first")
@@ -289,6 +306,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
   parser.add_argument("--out", default="benchmarks")
   parser.add_argument("--_e2e", default=None, help=argparse.SUPPRESS)
   args = parser.parse_args(argv)
+  if args.seeds is None:
+    args.seeds = [1, 10] if args.full else [10]
+  if args.e2e is None:
+    args.e2e = ["td3:base:10", "td3:tap-self:10"]
+    if args.full:
+      args.e2e += ["td3:base:1", "d4pg:base:10", "d4pg:tap-self:10"]
 
   if args._e2e is not None:  # child process of _e2e_subprocess
     config = TrainConfig.from_dict(json.loads(args._e2e))
@@ -318,7 +341,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ),
   }
   t_all = time.perf_counter()
+  section_s = result["section_s"] = {}
+
+  def lap(name):  # wall seconds of each section, so a slow benchmark says where its time went
+    section_s[name] = round(time.perf_counter() - t_all - sum(section_s.values()), 1)
+
   result["gemm_gflops"] = gemm_rate()
+  lap("gemm")
   print(f"large GEMM: {result['gemm_gflops']:.1f} GFLOP/s", flush=True)
 
   result["physics"] = []
@@ -326,6 +355,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p = physics(args.task, n, args.physics_steps)
     result["physics"].append({"envs": n, **p})
     print(f"physics, {n} envs: {p}", flush=True)
+  lap("physics")
 
   result["updates"] = []
   for algo in args.algos:
@@ -335,6 +365,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         u = updates(config, n, args.updates)
         result["updates"].append({"algo": algo, "shaping": shaping, "seeds": n, **u})
         print(f"update {algo} {shaping}, {n} seeds: {u}", flush=True)
+  lap("updates")
 
   result["end_to_end"] = []
   for spec_ in args.e2e:
@@ -355,6 +386,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
       {"algo": algo, "shaping": shaping, "seeds": int(n), "buffer_size": args.buffer_size, **e}
     )
     print(f"end to end {algo} {shaping}, {n} seeds: {e}", flush=True)
+  lap("end_to_end")
   result["wall_s"] = time.perf_counter() - t_all
 
   out = Path(args.out)

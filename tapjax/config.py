@@ -83,8 +83,8 @@ class TrainConfig:
   at humanoid sizes; samples are bit-identical). Runs saved before this field existed hold the
   two-array layout and resume with it."""
   checkpoint_buffers: bool = True
-  """Include the replay buffers in checkpoints (they dominate its size: 52 B per transition at
-  cartpole sizes, 628 B at humanoid's, i.e. 0.58 GiB per seed at 1e6); without them a resume
+  """Include the replay buffers in checkpoints (they dominate its size: 37 B per transition at
+  cartpole sizes, 365 B at humanoid's, i.e. 0.34 GiB per seed at 1e6); without them a resume
   needs --resume-without-buffers and loses the stored transitions."""
   keep_checkpoints: int = 2
   """How many recent checkpoints to keep."""

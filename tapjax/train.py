@@ -142,39 +142,36 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
     # The replay buffer stays out of the scan carry (read-only); the chunk's transitions go to
     # a staging array that sampling also reads, committed once at the end (see replay.py).
     buffer = ts.replay
+    d = config.policy_freq
 
-    def period(carry, _):
-      # One delayed-update period: policy_freq (env step + critic update), the last one also
-      # updating the actor and the targets (TD3's d = 2).
+    def body(carry, i):
+      # One env step and one critic update; on every d-th step (TD3's d = 2) the update also
+      # steps the actor and the targets. ``i`` is the scan index, not a per-seed value, so
+      # under vmap the actor step stays a real branch (``lax.cond``), run only when due: the
+      # scan body holds one physics step and one update, which keeps compile time down.
       ts, stage = carry
-      critic_metrics, infos = [], []
-      for j in range(config.policy_freq):
-        key, k_act, k_sample, k_update = jax.random.split(ts.key, 4)
-        ts, transition, info = env_step(ts.replace(key=key), k_act, random_actions=False)
-        stage = replay_lib.stage_add(stage, transition, info.valid)
-        batch = replay_lib.sample_staged(buffer, stage, k_sample, config.batch_size)
-        potential_params = potential.select(ts.agent, ts.prior)
-        last = j == config.policy_freq - 1
-        agent_state, m = agent.update(ts.agent, batch, potential_params, k_update, last)
-        ts = ts.replace(agent=agent_state)
-        critic_metrics.append(m)
-        infos.append(info)
-      # Keys from every update are averaged; actor-step-only keys come from the last one.
-      mean = {
-        k_: jnp.mean(jnp.stack([m[k_] for m in critic_metrics]))
-        if all(k_ in m for m in critic_metrics)
-        else critic_metrics[-1][k_]
-        for k_ in critic_metrics[-1]
-      }
-      return (ts, stage), (mean, jax.tree.map(lambda *x: jnp.stack(x), *infos))
+      key, k_act, k_sample, k_update = jax.random.split(ts.key, 4)
+      ts, transition, info = env_step(ts.replace(key=key), k_act, random_actions=False)
+      stage = replay_lib.stage_add(stage, transition, info.valid)
+      batch = replay_lib.sample_staged(buffer, stage, k_sample, config.batch_size)
+      potential_params = potential.select(ts.agent, ts.prior)
+      update_actor = True if d == 1 else i % d == d - 1
+      agent_state, m = agent.update(ts.agent, batch, potential_params, k_update, update_actor)
+      return (ts.replace(agent=agent_state), stage), (m, info)
 
     stage = replay_lib.stage_init(k, env.obs_dim, env.action_dim)
     carry = (ts.replace(replay=None), stage)
-    (ts, stage), (metrics, infos) = jax.lax.scan(
-      period, carry, None, length=k // config.policy_freq
-    )
+    (ts, stage), (metrics, infos) = jax.lax.scan(body, carry, jnp.arange(k))
     ts = ts.replace(replay=replay_lib.commit(buffer, stage))
-    metrics = jax.tree.map(jnp.mean, metrics)
+    actor_steps = jnp.arange(k) % d == d - 1
+    metrics = {
+      # The actor's loss is NaN on steps without an actor step: average the others only (a
+      # NaN from a diverged actor step still shows).
+      name: jnp.sum(jnp.where(actor_steps, v, 0.0)) / jnp.sum(actor_steps)
+      if name == "actor_loss"
+      else jnp.mean(v)
+      for name, v in metrics.items()
+    }
     metrics.update(train_return=episode_stats(infos), nan_resets=ts.nan_resets)
     # Checked by the driver at the chunk boundary: a seed whose losses or params (targets and
     # optimizer states included) went non-finite must stop the run, not train on silently.
@@ -205,6 +202,26 @@ def compile_trainer(trainer: Trainer) -> CompiledTrainer:
     train_chunk=jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0),
     evaluate=jax.jit(jax.vmap(trainer.evaluate)),
     trainer=trainer,
+  )
+
+
+def precompile(
+  compiled: CompiledTrainer,
+  seeds: np.ndarray,
+  prior_params: Any = None,
+  collect: bool = True,
+) -> CompiledTrainer:
+  """Compiles the chunk and evaluation functions ahead of time for ``seeds``, before ``init``
+  allocates the replay buffers, so compile memory and buffer memory do not add up in the
+  peak RSS. Returns the trainer with those functions replaced by their executables (same
+  calls, same donation); ``collect=False`` leaves collection to compile on first use."""
+  abstract = jax.eval_shape(compiled.init, seeds, prior_params)
+  return compiled._replace(
+    collect_chunk=compiled.collect_chunk.lower(abstract).compile()
+    if collect
+    else compiled.collect_chunk,
+    train_chunk=compiled.train_chunk.lower(abstract).compile(),
+    evaluate=compiled.evaluate.lower(abstract).compile(),
   )
 
 
@@ -339,10 +356,12 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
   out = Path(config.out) if resume else _prepare_out(config)
   seeds = np.arange(config.seed, config.seed + config.seeds, dtype=np.int32)
   trainer = make_trainer(config, prior)
-  compiled = compile_trainer(trainer)
-
+  prior_params = None if prior is None else prior.params
+  saved = checkpoint.steps(out / "checkpoints") if resume else []
+  collect = not saved or saved[-1] < config.start_steps or without_buffers
   t_start = time.perf_counter()
-  states = compiled.init(seeds, None if prior is None else prior.params)
+  compiled = precompile(compile_trainer(trainer), seeds, prior_params, collect)
+  states = compiled.init(seeds, prior_params)
   evals: list[dict[str, Any]] = []
   metrics_rows: list[dict[str, Any]] = []
   wall_offset = 0.0

@@ -29,4 +29,7 @@ def test_bench_smoke_writes_json_and_table(tmp_path):
   assert result["updates"][0]["updates_per_s"] > 0
   e2e = result["end_to_end"][0]
   assert e2e["seed_steps_per_s"] > 0 and e2e["critic_loss_finite"]
-  assert "| td3 base | 1 |" in (tmp_path / "cartpole_balance.md").read_text()
+  table = (tmp_path / "cartpole_balance.md").read_text()
+  assert "| td3 base | 1 |" in table
+  assert set(result["section_s"]) == {"gemm", "physics", "updates", "end_to_end"}
+  assert "Benchmark wall time" in table

@@ -25,9 +25,10 @@ class Agent(NamedTuple):
   init:   (key) -> agent state (has ``.target_params`` and ``.actor_params``)
   act:    (actor_params, obs [obs_dim]) -> deterministic action [action_dim]
   value:  (TargetParams, obs [B, obs_dim]) -> [B], V(s) = Q(s, pi(s)) used as TAP potential
-  update: (state, batch, potential_params, key, update_actor: static bool) -> (state, metrics)
-  metric_names: every key ``update`` may return; keys returned only when ``update_actor`` is
-    True (e.g. ``actor_loss``) are logged from the last update of each delayed-update period.
+  update: (state, batch, potential_params, key, update_actor) -> (state, metrics); update_actor
+    is a Python bool or a traced scalar bool (see ``maybe_actor_step``)
+  metric_names: every key ``update`` may return; ``actor_loss`` is the actor step's (NaN, or
+    absent for a static False, when the step skipped the actor).
   """
 
   init: Any
@@ -90,3 +91,21 @@ def actor_and_target_step(
   )
   state = state.replace(actor_params=actor_params, actor_opt=opt_state, target_params=target_params)
   return state, loss
+
+
+def maybe_actor_step(
+  state: ActorCriticState, actor_loss: Any, actor_opt, tau: float, update_actor: bool | chex.Array
+) -> tuple[ActorCriticState, chex.Array | None]:
+  """``actor_and_target_step`` if ``update_actor``: a Python bool decides at trace time (loss
+  None when skipped); a traced bool through ``lax.cond`` (loss NaN when skipped), so a scan
+  body holds one update that does the delayed actor step only on every d-th iteration."""
+  if isinstance(update_actor, bool):
+    if not update_actor:
+      return state, None
+    return actor_and_target_step(state, actor_loss, actor_opt, tau)
+  return jax.lax.cond(
+    update_actor,
+    lambda s: actor_and_target_step(s, actor_loss, actor_opt, tau),
+    lambda s: (s, jnp.full((), jnp.nan, jnp.float32)),
+    state,
+  )

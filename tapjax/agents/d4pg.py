@@ -34,9 +34,9 @@ from tapjax.agents.base import (
   ActorCriticState,
   Agent,
   TargetParams,
-  actor_and_target_step,
   critic_step,
   init_actor_critic,
+  maybe_actor_step,
 )
 from tapjax.envs import Transition
 from tapjax.potentials import Potential, potential_phi, shaping_reward
@@ -199,15 +199,13 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
       "clipped_low": jnp.mean(low),
       "clipped_high": jnp.mean(high),
     }
-    if not update_actor:
-      return state, metrics
 
     def actor_loss(actor_params):
       a = networks.actor(actor_params, batch.obs_tm1)
       return -jnp.mean(mean_fn(logits_fn(critic_params, batch.obs_tm1, a)))
 
-    state, a_loss = actor_and_target_step(state, actor_loss, actor_opt, config.tau)
-    return state, {**metrics, "actor_loss": a_loss}
+    state, a_loss = maybe_actor_step(state, actor_loss, actor_opt, config.tau, update_actor)
+    return state, metrics if a_loss is None else {**metrics, "actor_loss": a_loss}
 
   names = (
     "critic_loss",

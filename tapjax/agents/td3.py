@@ -17,9 +17,9 @@ from tapjax.agents.base import (
   ActorCriticState,
   Agent,
   TargetParams,
-  actor_and_target_step,
   critic_step,
   init_actor_critic,
+  maybe_actor_step,
 )
 from tapjax.envs import Transition
 from tapjax.potentials import Potential, potential_phi, shaping_reward
@@ -113,15 +113,13 @@ def make_td3(config, networks, potential: Potential) -> Agent:
       "shaping_mean": jnp.mean(shaping_t),
       "target_mean": jnp.mean(y),
     }
-    if not update_actor:
-      return state, metrics
 
     def actor_loss(actor_params):
       a = networks.actor(actor_params, batch.obs_tm1)
       return -jnp.mean(networks.critic_member(critic_params, 0, batch.obs_tm1, a))
 
-    state, a_loss = actor_and_target_step(state, actor_loss, actor_opt, config.tau)
-    return state, {**metrics, "actor_loss": a_loss}
+    state, a_loss = maybe_actor_step(state, actor_loss, actor_opt, config.tau, update_actor)
+    return state, metrics if a_loss is None else {**metrics, "actor_loss": a_loss}
 
   names = ("critic_loss", "actor_loss", "q_mean", "target_mean", "shaping_mean")
   return Agent(init=init, act=act, value=value, update=update, metric_names=names)
