@@ -195,7 +195,7 @@ def end_to_end(config: TrainConfig, chunks: int = 2) -> dict[str, Any]:
   """``train_chunk`` throughput of ``config`` (start_steps 0: every step updates)."""
   import jax
 
-  from tapjax.train import compile_trainer, make_trainer
+  from tapjax.train import compile_trainer, make_trainer, release_freed_memory
 
   config = resolve(config)
   compiled = compile_trainer(make_trainer(config))
@@ -205,7 +205,9 @@ def end_to_end(config: TrainConfig, chunks: int = 2) -> dict[str, Any]:
   train_chunk = compiled.train_chunk.lower(jax.eval_shape(compiled.init, seeds)).compile()
   compile_s = time.perf_counter() - t0
   t0 = time.perf_counter()
-  box = [jax.block_until_ready(compiled.init(seeds))]
+  init = compiled.init.lower(seeds).compile()
+  release_freed_memory()
+  box = [jax.block_until_ready(init(seeds))]
   init_s = time.perf_counter() - t0
 
   def call():

@@ -8,6 +8,7 @@ seed's state, so seed i inside an N-seed run matches seed i trained alone.
 from __future__ import annotations
 
 import csv
+import ctypes
 import json
 import os
 import shutil
@@ -211,18 +212,32 @@ def precompile(
   prior_params: Any = None,
   collect: bool = True,
 ) -> CompiledTrainer:
-  """Compiles the chunk and evaluation functions ahead of time for ``seeds``, before ``init``
-  allocates the replay buffers, so compile memory and buffer memory do not add up in the
-  peak RSS. Returns the trainer with those functions replaced by their executables (same
-  calls, same donation); ``collect=False`` leaves collection to compile on first use."""
+  """Compiles ``init``, the chunk and the evaluation functions ahead of time for ``seeds``,
+  before ``init`` runs and allocates the replay buffers, so compile memory and buffer memory do
+  not add up in the peak RSS. Returns the trainer with those functions replaced by their
+  executables (same calls, same donation); ``collect=False`` leaves collection to compile on
+  first use."""
   abstract = jax.eval_shape(compiled.init, seeds, prior_params)
-  return compiled._replace(
+  compiled = compiled._replace(
+    init=compiled.init.lower(seeds, prior_params).compile(),
     collect_chunk=compiled.collect_chunk.lower(abstract).compile()
     if collect
     else compiled.collect_chunk,
     train_chunk=compiled.train_chunk.lower(abstract).compile(),
     evaluate=compiled.evaluate.lower(abstract).compile(),
   )
+  release_freed_memory()
+  return compiled
+
+
+def release_freed_memory() -> None:
+  """Returns the heap that compilation freed to the OS (glibc ``malloc_trim``; a no-op
+  elsewhere). Measured at humanoid sizes, 10 seeds: 2.13 -> 0.99 GiB RSS after compiling, which
+  the replay buffers allocated next would otherwise sit on top of."""
+  try:
+    ctypes.CDLL("libc.so.6").malloc_trim(0)
+  except (OSError, AttributeError):
+    pass
 
 
 def advance(
