@@ -4,9 +4,11 @@
 
 Prints a table and writes ``benchmarks/<task>.json`` and ``benchmarks/<task>.md``:
 
-* physics only: env steps/s of the MJX task with 1 and 10 envs (tapjax's env wrapper, which
-  also draws the fresh reset state every step, and Playground's bare ``step``);
-* update only: TD3 / D4PG updates/s, Base / TAP-Self, 1 and 10 seeds, on a full replay buffer;
+* physics only: env steps/s of the MJX task with 10 envs (``--full``: also 1 env, and
+  Playground's bare ``step`` beside tapjax's env, which also draws a fresh reset state every
+  step);
+* update only: TD3 / D4PG updates/s, Base / TAP-Self, 10 seeds (``--full``: and 1), on a full
+  replay buffer;
 * end to end: seed-steps/s of ``train_chunk`` (one env step + one critic update per seed, actor
   every ``policy_freq``), compile time and peak RSS, each in its own process so its RSS is its
   own, with the paper's 1e6-transition buffers;
@@ -100,8 +102,12 @@ def gemm_rate(n: int = 2048, reps: int = 5) -> float:
   return 2.0 * n**3 / t / 1e9
 
 
-def physics(task: str, num_envs: int, steps: int = 50, reps: int = 3) -> dict[str, float]:
-  """Env steps/s of ``num_envs`` envs stepped ``steps`` times under one jit."""
+def physics(
+  task: str, num_envs: int, steps: int = 200, reps: int = 3, bare: bool = True
+) -> dict[str, float]:
+  """Env steps/s of ``num_envs`` envs stepped ``steps`` times under one jit: tapjax's env and,
+  if ``bare``, Playground's own step (no fresh reset draw; its compile costs about a minute at
+  humanoid sizes)."""
   import jax
   import jax.numpy as jnp
 
@@ -118,12 +124,15 @@ def physics(task: str, num_envs: int, steps: int = 50, reps: int = 3) -> dict[st
     return jax.lax.scan(body, state, None, length=steps)[0]
 
   wrapped = jax.jit(lambda s: scan(lambda s, a: jax.vmap(env.step)(s, a)[0], s))
-  bare = jax.jit(lambda s: scan(jax.vmap(inner.step), s))
   s_wrapped = jax.jit(jax.vmap(env.reset))(keys)
-  s_bare = jax.jit(jax.vmap(inner.reset))(keys)
   _, t_w = _median_time(lambda: jax.block_until_ready(wrapped(s_wrapped)), reps)
-  _, t_b = _median_time(lambda: jax.block_until_ready(bare(s_bare)), reps)
-  return {"tapjax_env": num_envs * steps / t_w, "playground_step": num_envs * steps / t_b}
+  result = {"tapjax_env": num_envs * steps / t_w}
+  if bare:
+    bare_fn = jax.jit(lambda s: scan(jax.vmap(inner.step), s))
+    s_bare = jax.jit(jax.vmap(inner.reset))(keys)
+    _, t_b = _median_time(lambda: jax.block_until_ready(bare_fn(s_bare)), reps)
+    result["playground_step"] = num_envs * steps / t_b
+  return result
 
 
 def updates(config: TrainConfig, seeds: int, n: int = 20, reps: int = 3) -> dict[str, float]:
@@ -252,7 +261,8 @@ def _table(result: dict[str, Any]) -> str:
   ]
   for p in r["physics"]:
     lines.append(f"| tapjax env (step + fresh reset state) | {p['envs']} | {p['tapjax_env']:.0f} |")
-    lines.append(f"| Playground step alone | {p['envs']} | {p['playground_step']:.0f} |")
+    if "playground_step" in p:
+      lines.append(f"| Playground step alone | {p['envs']} | {p['playground_step']:.0f} |")
   lines += [
     "",
     "| update only | seeds | updates/s | GFLOP/update | useful GFLOP/s | of GEMM rate |",
@@ -286,7 +296,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
   parser.add_argument(
     "--full",
     action="store_true",
-    help="also the 1-env/1-seed rows and more end-to-end runs (about 3x the default's time)",
+    help="also the 1-env/1-seed rows, Playground's bare step and D4PG end to end (about 3x the "
+    "default's time)",
   )
   parser.add_argument(
     "--seeds", type=int, nargs="+", default=None, help="default: 10 (--full: 1 10)"
@@ -304,7 +315,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
   parser.add_argument("--chunks", type=int, default=2, help="timed calls after the first")
   parser.add_argument("--buffer-size", type=int, default=1_000_000)
   parser.add_argument("--updates", type=int, default=20, help="updates per timed call")
-  parser.add_argument("--physics-steps", type=int, default=50)
+  parser.add_argument("--physics-steps", type=int, default=200)
   parser.add_argument("--out", default="benchmarks")
   parser.add_argument("--_e2e", default=None, help=argparse.SUPPRESS)
   args = parser.parse_args(argv)
@@ -354,7 +365,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
   result["physics"] = []
   for n in args.seeds:
-    p = physics(args.task, n, args.physics_steps)
+    p = physics(args.task, n, args.physics_steps, bare=args.full)
     result["physics"].append({"envs": n, **p})
     print(f"physics, {n} envs: {p}", flush=True)
   lap("physics")
