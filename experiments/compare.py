@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 ROOT = Path(__file__).parents[1]
@@ -101,6 +102,30 @@ def report(args) -> None:
       f"{st['auc_ci']:.0f} | {st['steps_to_threshold_mean']:.0f} ± "
       f"{st['steps_to_threshold_ci']:.0f} | {st['seeds_not_reaching']} |"
     )
+  clipped = {}
+  for v in runs:
+    rows = _read_csv(here / "runs" / v / "metrics.csv")
+    rows = [r for r in rows if not math.isnan(r.get("clipped_low", math.nan))]  # trained chunks
+    if rows:
+      clipped[v] = rows
+  if clipped:  # D4PG: target mass outside [v_min, v_max] before projection
+    lines += [
+      "",
+      "D4PG support: probability mass of the projected targets that fell below v_min / above "
+      "v_max, per 1000-step chunk mean over the batch (metrics.csv), over all training chunks "
+      "and seeds; and the largest chunk value.",
+      "",
+      "| variant | support | mean below | max below | mean above | max above |",
+      "|---|---|---:|---:|---:|---:|",
+    ]
+    for v, rows in clipped.items():
+      cfg = json.loads((here / "runs" / v / "config.json").read_text())
+      lo = [r["clipped_low"] for r in rows]
+      hi = [r["clipped_high"] for r in rows]
+      lines.append(
+        f"| {v} | [{cfg['v_min']:g}, {cfg['v_max']:g}] | {sum(lo) / len(lo):.2e} | "
+        f"{max(lo):.2e} | {sum(hi) / len(hi):.2e} | {max(hi):.2e} |"
+      )
   (here / "results.md").write_text("\n".join(lines) + "\n")
   print("\n".join(lines))
 
