@@ -77,8 +77,12 @@ def test_learning_step_changes_params_and_fills_buffer(tiny_compiled):
   states, metrics = _train(tiny_compiled, [0])
   assert int(states.replay.size[0]) == 3 * TINY.chunk_steps
   assert int(states.agent.updates[0]) == 2 * TINY.chunk_steps  # no updates during start steps
+  # TD3's delay: the actor (and targets) stepped on every second critic update only.
+  counts = [int(x[0]) for x in jax.tree.leaves(states.agent.actor_opt) if x.dtype == jnp.int32]
+  assert counts and all(c == TINY.chunk_steps for c in counts)  # 2 chunks x 20 steps / 2
   assert np.isnan(metrics[0]["critic_loss"]).all()  # collect chunk: no losses
   assert np.isfinite(metrics[-1]["critic_loss"]).all()
+  assert np.isfinite(metrics[-1]["actor_loss"]).all()  # averaged over the actor steps only
   assert np.isfinite(metrics[-1]["shaping_mean"]).all()
 
 
