@@ -36,6 +36,7 @@ if __name__ == "__main__":
     "hidden 256x256x256": (256, 256, 256, 10),
     "hidden, TAP-Self fused rows 768x256x256": (768, 256, 256, 10),
     "critic in 256x88x256": (256, 88, 256, 10),
+    "critic in, both twins 256x88x512 (what vmap emits)": (256, 88, 512, 10),
     "actor in 256x67x256": (256, 67, 256, 10),
     "actor out 256x256x21": (256, 256, 21, 10),
     "critic out 256x256x1": (256, 256, 1, 10),
