@@ -62,7 +62,7 @@ class TrainConfig:
   num_atoms: int = 51
   """D4PG: number of evenly spaced atoms of the categorical critic (paper Table 2: 51)."""
   n_step: int = 1
-  """D4PG: n-step return length; only 1 until the replay buffer stores n-step transitions."""
+  """n-step returns (TD3, D4PG; paper: 1); a window ends early at a time limit or terminal."""
   prior: str | None = None
   """tap-same/tap-cross: run directory whose saved target networks are the frozen potential."""
   prior_step: int = 0
@@ -187,10 +187,10 @@ def validate(config: TrainConfig) -> None:
     raise TapjaxError(f"--v-min {config.v_min} must be below --v-max {config.v_max}")
   if not isinstance(config.n_step, int) or config.n_step <= 0:
     raise TapjaxError(f"--n-step must be a positive integer, got {config.n_step!r}")
-  if config.n_step > 1:
+  if config.n_step > config.capacity:
     raise TapjaxError(
-      f"--n-step {config.n_step} is not yet supported (the replay buffer stores 1-step "
-      "transitions); use --n-step 1"
+      f"--n-step {config.n_step} must not exceed the replay capacity min(--buffer-size, "
+      f"--steps) = {config.capacity}"
     )
   if config.algo == "d4pg" and config.policy_freq != 1:
     raise TapjaxError(

@@ -169,6 +169,14 @@ def sample_staged(
   capacity = state.r_t.shape[0]
   size = jnp.minimum(state.size + stage.count, capacity)
   idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(size, 1))
+  return _staged_rows(state, stage, idx)
+
+
+def _staged_rows(
+  state: ReplayState | CompactReplayState, stage: Staging, idx: chex.Array
+) -> Transition:
+  """Rows ``idx`` of the buffer as it would be after adding the staged rows."""
+  capacity = state.r_t.shape[0]
   offset = (idx - state.pos) % capacity  # rows pos, pos+1, ... (mod capacity) are staged
   staged = offset < stage.count
   j = jnp.where(staged, offset, 0)
@@ -184,6 +192,83 @@ def sample_staged(
 
 def _bits(x: chex.Array) -> chex.Array:
   return jax.lax.bitcast_convert_type(x, jnp.int32)
+
+
+# ---------------------------------------------------------------- n-step returns
+#
+# An n-step sample is read from consecutive rows at sample time, so the buffer still stores
+# 1-step transitions only (and nothing derived from a network). The window starting at row i
+# runs over rows i, i+1, ... while each next row continues the same segment (its obs_tm1 is
+# bit-for-bit the previous row's obs_t; a time limit or a fault reset the env in between
+# otherwise), the previous row was not a true terminal, and the row exists (the newest row
+# ends every window). So a window is shorter than n only at the end of a segment or of the
+# stored data, and it never mixes two episodes.
+
+
+def n_step_window(
+  r_t: chex.Array, discount_t: chex.Array, included: chex.Array, gamma: float
+) -> tuple[chex.Array, chex.Array, chex.Array]:
+  """The n-step return of one window of consecutive rows and how it bootstraps.
+
+  ``included`` marks the window's rows (a prefix: k of the n rows). Returns
+  ``G = sum_{j<k} gamma^j r_j``, ``discount = gamma^(k-1) d_(k-1)`` and ``k``, so that
+  ``gamma * discount`` is the bootstrap discount gamma^k d (0 after a true terminal): the same
+  convention as a 1-step row's ``discount_t`` (k = 1: d itself), so agents multiply by gamma
+  whatever n is. Rows after a terminal are excluded by the caller, so d_j = 1 for j < k-1.
+  With PBRS the shaping terms of the window telescope: the n-step return of the shaped
+  rewards is G + gamma^k d Phi(s_k) - Phi(s_0), which is what the agents compute from the
+  window's first and bootstrap observations.
+
+  Shapes: r_t, discount_t, included [n] -> ([], [], [] int32).
+  """
+  chex.assert_rank([r_t, discount_t, included], 1)
+  chex.assert_equal_shape([r_t, discount_t, included])
+  n = r_t.shape[0]
+  powers = gamma ** jnp.arange(n, dtype=r_t.dtype)
+  k = jnp.sum(included.astype(jnp.int32))
+  last = jnp.maximum(k - 1, 0)
+  g = jnp.sum(jnp.where(included, powers * r_t, 0.0))
+  return g, powers[last] * discount_t[last], k
+
+
+def sample_n_staged(
+  state: ReplayState | CompactReplayState,
+  stage: Staging,
+  key: chex.Array,
+  batch_size: int,
+  n: int,
+  gamma: float,
+) -> Transition:
+  """``sample_staged`` with n-step returns: the sampled row's obs_tm1 and a_tm1, the window's
+  return as ``r_t``, ``discount_t`` as ``n_step_window`` gives it, and the observation the
+  window bootstraps from as ``obs_t``. The same key draws the same rows as ``sample_staged``;
+  ``n = 1`` gives its sample exactly. Needs n <= capacity."""
+  if n == 1:
+    return sample_staged(state, stage, key, batch_size)
+  capacity = state.r_t.shape[0]
+  size = jnp.minimum(state.size + stage.count, capacity)
+  idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(size, 1))
+  return _n_step_rows(state, stage, idx, n, gamma)
+
+
+def _n_step_rows(
+  state: ReplayState | CompactReplayState, stage: Staging, idx: chex.Array, n: int, gamma: float
+) -> Transition:
+  """The n-step windows starting at rows ``idx`` of the staged buffer (see above)."""
+  capacity = state.r_t.shape[0]
+  rows = [_staged_rows(state, stage, (idx + j) % capacity) for j in range(n)]
+  newest = (state.pos + stage.count - 1) % capacity
+  ahead = (newest - idx) % capacity  # [B] rows stored after row idx
+  included = [jnp.ones_like(idx, bool)]
+  for j in range(1, n):
+    same = jnp.all(_bits(rows[j].obs_tm1) == _bits(rows[j - 1].obs_t), axis=-1)
+    included.append(included[-1] & (j <= ahead) & same & (rows[j - 1].discount_t > 0))
+  stack = lambda xs: jnp.stack(xs, axis=-1)  # noqa: E731  [B, n]
+  g, discount, k = jax.vmap(n_step_window, in_axes=(0, 0, 0, None))(
+    stack([r.r_t for r in rows]), stack([r.discount_t for r in rows]), stack(included), gamma
+  )
+  obs_t = jnp.stack([r.obs_t for r in rows])[k - 1, jnp.arange(idx.shape[0])]
+  return Transition(rows[0].obs_tm1, rows[0].a_tm1, g, discount, obs_t)
 
 
 def commit(

@@ -154,7 +154,9 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
       key, k_act, k_sample, k_update = jax.random.split(ts.key, 4)
       ts, transition, info = env_step(ts.replace(key=key), k_act, random_actions=False)
       stage = replay_lib.stage_add(stage, transition, info.valid)
-      batch = replay_lib.sample_staged(buffer, stage, k_sample, config.batch_size)
+      batch = replay_lib.sample_n_staged(
+        buffer, stage, k_sample, config.batch_size, config.n_step, config.gamma
+      )
       potential_params = potential.select(ts.agent, ts.prior)
       update_actor = True if d == 1 else i % d == d - 1
       agent_state, m = agent.update(ts.agent, batch, potential_params, k_update, update_actor)

@@ -14,13 +14,13 @@ from tapjax.agents.d4pg import (
   clipped_mass,
   d4pg_target,
   make_d4pg,
-  n_step_return,
 )
 from tapjax.config import validate
 from tapjax.envs import Transition
 from tapjax.errors import TapjaxError
 from tapjax.networks import make_networks
 from tapjax.potentials import Potential, get_potential, shaping_reward
+from tapjax.replay import n_step_window
 
 from .conftest import tiny
 
@@ -106,35 +106,44 @@ def test_target_and_clipped_mass_by_hand():
   np.testing.assert_allclose(clipped_mass(z, probs, 0.0, 10.0), (0.0, 0.0))
 
 
-def test_n_step_return_by_hand():
-  g, disc = n_step_return(jnp.array([1.0, 2.0, 3.0]), jnp.ones(3), 0.9)
-  np.testing.assert_allclose([g, disc], [1.0 + 0.9 * 2.0 + 0.81 * 3.0, 0.9**3], rtol=1e-6)
-  # A true terminal after the second step stops the sum and the bootstrap.
-  g, disc = n_step_return(jnp.array([1.0, 2.0, 3.0]), jnp.array([1.0, 0.0, 1.0]), 0.9)
-  np.testing.assert_allclose([g, disc], [1.0 + 0.9 * 2.0, 0.0], atol=1e-6)
-  # n = 1 is the one-step target.
-  g, disc = n_step_return(jnp.array([0.7]), jnp.array([1.0]), 0.99)
-  np.testing.assert_allclose([g, disc], [0.7, 0.99], rtol=1e-6)
+def _window(r, d, included, gamma):
+  g, disc, k = n_step_window(jnp.array(r), jnp.array(d), jnp.array(included), gamma)
+  return float(g), gamma * float(disc), int(k)  # gamma * disc: the bootstrap discount
+
+
+def test_n_step_window_by_hand():
+  g, boot, k = _window([1.0, 2.0, 3.0], [1.0, 1.0, 1.0], [True] * 3, 0.9)
+  np.testing.assert_allclose([g, boot], [1.0 + 0.9 * 2.0 + 0.81 * 3.0, 0.9**3], rtol=1e-6)
+  assert k == 3
+  # A true terminal at the second step: the window ends there and does not bootstrap.
+  g, boot, k = _window([1.0, 2.0, 3.0], [1.0, 0.0, 1.0], [True, True, False], 0.9)
+  np.testing.assert_allclose([g, boot], [1.0 + 0.9 * 2.0, 0.0], atol=1e-6)
+  assert k == 2
+  # A time limit after the first step: a 1-step window that still bootstraps, with gamma.
+  g, boot, k = _window([0.7, 5.0, 5.0], [1.0, 1.0, 1.0], [True, False, False], 0.99)
+  np.testing.assert_allclose([g, boot], [0.7, 0.99], rtol=1e-6)
+  assert k == 1
 
 
 def test_n_step_shaping_telescopes():
-  """n-step return of TAP-shaped rewards == G + Gamma Phi(s_n) - Phi(s_0)."""
+  """n-step return of TAP-shaped rewards == G + gamma^k Phi(s_k) - Phi(s_0)."""
   gamma, r = 0.95, jnp.array([0.3, 1.0, 0.2, 0.8])
   d = jnp.ones(4)
   phi = jnp.array([4.0, -1.0, 2.5, 3.0, 7.0])  # Phi(s_0) .. Phi(s_4)
   shaped = r + gamma * d * phi[1:] - phi[:-1]
-  g_shaped, _ = n_step_return(shaped, d, gamma)
-  g, disc = n_step_return(r, d, gamma)
-  np.testing.assert_allclose(g_shaped, g + disc * phi[-1] - phi[0], rtol=1e-5)
-  np.testing.assert_allclose(disc, gamma**4, rtol=1e-6)
+  g_shaped, _, _ = _window(shaped, d, [True] * 4, gamma)
+  g, boot, _ = _window(r, d, [True] * 4, gamma)
+  np.testing.assert_allclose(g_shaped, g + boot * phi[-1] - phi[0], rtol=1e-5)
+  np.testing.assert_allclose(boot, gamma**4, rtol=1e-6)
 
 
 def test_config_validation():
   validate(tiny(algo="d4pg", policy_freq=1))
   with pytest.raises(TapjaxError, match="--algo d4pg .* pass --policy-freq 1 \\(got 2\\)"):
     validate(tiny(algo="d4pg", policy_freq=2))
-  with pytest.raises(TapjaxError, match="--n-step 3 is not yet supported"):
-    validate(tiny(algo="d4pg", policy_freq=1, n_step=3))
+  validate(tiny(algo="d4pg", policy_freq=1, n_step=3))
+  with pytest.raises(TapjaxError, match="--n-step 100000 must not exceed the replay capacity"):
+    validate(tiny(algo="d4pg", policy_freq=1, n_step=100_000))
   with pytest.raises(TapjaxError, match="--v-min 5.0 must be below --v-max 5.0"):
     validate(tiny(algo="d4pg", policy_freq=1, v_min=5.0, v_max=5.0))
   with pytest.raises(TapjaxError, match="--num-atoms must be an integer >= 2"):
@@ -300,9 +309,10 @@ def test_probe_mean_converges_to_the_analytic_value():
 
 
 def test_tiny_d4pg_tap_self_run_end_to_end():
+  """With 3-step returns (the replay windows are checked in test_replay.py)."""
   from tapjax.train import LOOP_METRICS, advance, compile_trainer, make_trainer
 
-  config = tiny(algo="d4pg", policy_freq=1, shaping="tap-self", hidden=(16, 16))
+  config = tiny(algo="d4pg", policy_freq=1, shaping="tap-self", hidden=(16, 16), n_step=3)
   validate(config)
   compiled = compile_trainer(make_trainer(config))
   states = compiled.init(np.asarray([0, 1], np.int32))

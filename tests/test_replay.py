@@ -143,3 +143,111 @@ def test_compact_layout_flags_lost_segment_ends_and_only_those(episode, chunk):
   if episode == 3:
     rows = _all_rows(buf)
     np.testing.assert_array_equal(rows.obs_t[:, 0], obs_t[capacity:])
+
+
+def _episode_stream(n, obs_dim=3, episode=6, fault_every=17, terminal_every=11, seed=1):
+  """Like ``_episodes``, with true terminals (discount 0, then a reset) every
+  ``terminal_every`` steps, and each transition's (episode, step) as ground truth."""
+  rng = np.random.default_rng(seed)
+  obs, e, t, out = rng.normal(size=obs_dim), 0, 0, []
+  for i in range(n):
+    nxt = rng.normal(size=obs_dim)
+    valid = (i + 1) % fault_every != 0
+    terminal = valid and (i + 1) % terminal_every == 0
+    tr = Transition(
+      jnp.asarray(obs, jnp.float32),
+      jnp.asarray(rng.uniform(-1, 1, size=1), jnp.float32),
+      jnp.float32(rng.uniform()),
+      jnp.float32(0.0 if terminal else 1.0),
+      jnp.asarray(nxt if valid else np.full(obs_dim, np.nan), jnp.float32),
+    )
+    out.append((tr, valid, (e, t)))
+    t += 1
+    if not valid or terminal or t == episode:
+      obs, e, t = rng.normal(size=obs_dim), e + 1, 0
+    else:
+      obs = nxt
+  return out
+
+
+def _n_step_by_hand(ring, newest, idx, n, gamma):
+  """The window at ring row ``idx`` from the stream's ground truth: it runs on while the next
+  stored row is the next step of the same episode (and the data goes on)."""
+  tr, (e, t) = ring[idx]
+  g, k, rows = 0.0, 0, [tr]
+  while True:
+    g += gamma**k * float(rows[-1].r_t)
+    k += 1
+    row = (idx + k) % len(ring)
+    if (
+      k == n
+      or (idx + k - 1) % len(ring) == newest
+      or ring.get(row, (None, (-1, -1)))[1]
+      != (
+        e,
+        t + k,
+      )
+    ):
+      break
+    rows.append(ring[row][0])
+  last = rows[-1]
+  return g, gamma ** (k - 1) * float(last.discount_t), np.asarray(last.obs_t)
+
+
+@LAYOUTS
+def test_n_step_windows_match_the_episodes(compact):
+  # Time limits every 6 steps, faults every 17, terminals every 11; capacity 40 wraps 3
+  # times; chunks of 7 are staged, and every stored row's 4-step window is read while the
+  # chunk is staged and after it is committed.
+  capacity, k, n, gamma = 40, 7, 4, 0.9
+  buf = replay.init(capacity, 3, 1, compact=compact, episode_length=6)
+  windows = jax.jit(replay._n_step_rows, static_argnums=(3, 4))
+  ring, pos, seen_short = {}, 0, set()
+  stream = _episode_stream(140)
+  for c in range(0, len(stream), k):
+    stage = replay.stage_init(k, 3, 1)
+    for tr, valid, where in stream[c : c + k]:
+      stage = replay.stage_add(stage, tr, jnp.bool_(valid))
+      if valid:
+        ring[pos], pos = (tr, where), (pos + 1) % capacity
+    for committed in (False, True):
+      if committed:
+        buf, stage = replay.commit(buf, stage), replay.stage_init(k, 3, 1)
+      got = windows(buf, stage, jnp.arange(len(ring)), n, gamma)
+      for i in range(len(ring)):
+        g, disc, obs_t = _n_step_by_hand(ring, (pos - 1) % capacity, i, n, gamma)
+        np.testing.assert_allclose(got.r_t[i], g, rtol=1e-6)
+        np.testing.assert_allclose(got.discount_t[i], disc, rtol=1e-6)
+        np.testing.assert_array_equal(got.obs_t[i], obs_t)
+        np.testing.assert_array_equal(got.obs_tm1[i], ring[i][0].obs_tm1)
+        seen_short.add(round(disc / gamma ** (n - 1), 6) if disc else 0.0)
+  assert {0.0, 1.0} < seen_short  # full windows, terminal windows and shorter ones all occur
+
+
+def test_n_step_sample_draws_the_rows_of_the_1_step_sample():
+  buf = replay.init(40, 3, 1, compact=True, episode_length=6)
+  stage = replay.stage_init(30, 3, 1)
+  for tr, valid, _ in _episode_stream(30):
+    stage = replay.stage_add(stage, tr, jnp.bool_(valid))
+  key = jax.random.PRNGKey(3)
+  one = replay.sample_staged(buf, stage, key, 64)
+  jax.tree.map(
+    np.testing.assert_array_equal, replay.sample_n_staged(buf, stage, key, 64, 1, 0.9), one
+  )
+  three = replay.sample_n_staged(buf, stage, key, 64, 3, 0.9)
+  np.testing.assert_array_equal(three.obs_tm1, one.obs_tm1)
+  np.testing.assert_array_equal(three.a_tm1, one.a_tm1)
+  assert (three.r_t >= one.r_t).all() and (three.r_t > one.r_t).any()  # rewards are >= 0
+
+
+@LAYOUTS
+def test_n_step_window_ends_at_the_newest_row(compact):
+  # Constant observations: nothing but the end of the stored data can end these windows (the
+  # empty rows after it would look like a continuation, with discount 0).
+  buf = replay.init(10, 2, 1, compact=compact)
+  tr = Transition(jnp.zeros(2), jnp.zeros(1), jnp.float32(1.0), jnp.float32(1.0), jnp.zeros(2))
+  for _ in range(3):
+    buf = replay.add(buf, tr, jnp.bool_(True))
+  got = replay._n_step_rows(buf, replay.stage_init(1, 2, 1), jnp.arange(3), 4, 0.5)
+  np.testing.assert_allclose(got.r_t, [1.75, 1.5, 1.0])
+  np.testing.assert_allclose(got.discount_t, [0.25, 0.5, 1.0])

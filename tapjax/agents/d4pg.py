@@ -17,8 +17,11 @@ Choices, and why:
 * TAP's potential is the mean of the target distribution, Phi(s) = E[Z'(s, pi'(s))]
   (``value``). The shaped critic then learns Q - Phi (Eq. 9), which is negative where the
   potential overestimates Q, so the default support is [-100, 100] (see ``TrainConfig.v_min``).
-* n-step returns: ``n_step_return`` is the target maths; the replay buffer stores 1-step
-  transitions only, so ``config.validate`` refuses ``n_step > 1`` for now.
+* n-step returns (``config.n_step``, default 1 as the paper's code): the replay sampler reads
+  the window from consecutive rows (``replay.sample_n_staged``) and hands the update its
+  return as ``r_t`` and ``gamma^(k-1) d`` as ``discount_t``, so ``gamma * discount_t`` is the
+  bootstrap discount gamma^k of a k-step window here as for a 1-step row. Shaping needs no
+  change: the shaping terms of a window telescope to gamma^k Phi(s_k) - Phi(s_0).
 """
 
 from __future__ import annotations
@@ -99,27 +102,6 @@ def d4pg_target(
   return jax.lax.stop_gradient(target), low, high
 
 
-def n_step_return(
-  r_t: chex.Array, discount_t: chex.Array, gamma: float
-) -> tuple[chex.Array, chex.Array]:
-  """n-step return of one window of consecutive transitions and its bootstrap discount.
-
-  G = sum_k (prod_{j<k} gamma * d_j) r_k  and  Gamma = prod_k gamma * d_k, so a full window
-  bootstraps with gamma^n (not gamma) and a true terminal (d_k = 0) stops both the sum and the
-  bootstrap. The n-step target is then G + Gamma * z. With PBRS the per-step shaping terms
-  telescope: the n-step return of r + gamma d Phi' - Phi is G + Gamma Phi(s_n) - Phi(s_0),
-  i.e. ``shaping_reward(phi, p, obs_0, obs_n, Gamma)``. A window must not run past the end of
-  an episode (a truncation ends it early, with its own shorter n).
-
-  Shapes: r_t, discount_t [n] (d_k: 1 unless s_k+1 is a true terminal) -> ([], []).
-  """
-  chex.assert_rank([r_t, discount_t], 1)
-  chex.assert_equal_shape([r_t, discount_t])
-  step = gamma * discount_t
-  before = jnp.concatenate([jnp.ones((1,), step.dtype), jnp.cumprod(step)[:-1]])
-  return jnp.sum(before * r_t), jnp.prod(step)
-
-
 def make_d4pg(config, networks, potential: Potential) -> Agent:
   """D4PG as a pure-function agent. ``config`` is a ``TrainConfig``; ``networks`` must have one
   critic with ``config.num_atoms`` outputs (``make_networks(..., 1, config.num_atoms)``)."""
@@ -156,9 +138,8 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
   ):
     del key  # no target policy smoothing: nothing random in a D4PG update
     chex.assert_rank([batch.obs_tm1, batch.a_tm1, batch.r_t, batch.discount_t], [2, 2, 1, 1])
-    # For n_step > 1 the batch would hold n-step returns and the product of the d_k, so the
-    # bootstrap discount is gamma^n (n_step_return); validate() keeps n_step == 1 for now.
-    discount_t = config.gamma**config.n_step * batch.discount_t
+    # gamma^k d for a k-step window (replay.n_step_window); gamma d for a 1-step row.
+    discount_t = config.gamma * batch.discount_t
     targets = state.target_params
 
     if potential.name == "tap-self":
