@@ -25,7 +25,7 @@ def run_variant(args) -> None:
   import jax
 
   from tapjax import checkpoint
-  from tapjax.config import TrainConfig
+  from tapjax.config import TrainConfig, resolve
   from tapjax.train import run
 
   jax.config.update("jax_compilation_cache_dir", str(ROOT / ".jax_cache"))
@@ -50,7 +50,7 @@ def run_variant(args) -> None:
     saved = TrainConfig.from_dict(json.loads((out / "config.json").read_text()))
     # A run started before the compact replay layout keeps its two-array buffers.
     config = dataclasses.replace(config, compact_replay=saved.compact_replay)
-    if saved != config:
+    if resolve(saved) != resolve(config):  # policy_freq=0 means the algo's default
       raise SystemExit(f"{out} holds a different config; remove it or pass the same flags")
   result = run(config, resume=resume)
   print("done", result.out, flush=True)
