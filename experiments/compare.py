@@ -1,7 +1,7 @@
 """Shared driver of the 10-seed comparison experiments: resumable variant runs and the report.
 
     python experiments/compare.py run DIR VARIANT [--algo td3] [--task T] [--prior RUN] ...
-    python experiments/compare.py report DIR [--threshold 800]
+    python experiments/compare.py report DIR [--threshold 800] [--include OTHER/runs/V ...]
 
 ``run`` trains one variant (a shaping method) into DIR/runs/VARIANT with the paper's settings
 (10 seeds, 100k steps, eval every 10k), checkpointing every 10k steps and resuming from the
@@ -61,12 +61,14 @@ def report(args) -> None:
   from tapjax.train import _read_csv
 
   here = Path(args.dir)
-  runs = {}
-  for d in sorted((here / "runs").iterdir()):
+  runs, paths = {}, {}
+  # Runs of another experiment (--include DIR/runs/VARIANT) are read where they are, not copied.
+  dirs = [Path(d) for d in args.include] + sorted((here / "runs").iterdir())
+  for d in dirs:
     rows = _read_csv(d / "evals.csv")
     if rows:
-      runs[d.name] = rows
-  config = json.loads((here / "runs" / next(iter(runs)) / "config.json").read_text())
+      runs[d.name], paths[d.name] = rows, d
+  config = json.loads((dirs[-1] / "config.json").read_text())
   learning_curve(
     {f"{v} ({len({r['seed'] for r in rows})} seeds)": rows for v, rows in runs.items()},
     here / "learning_curves.png",
@@ -104,7 +106,7 @@ def report(args) -> None:
     )
   clipped = {}
   for v in runs:
-    rows = _read_csv(here / "runs" / v / "metrics.csv")
+    rows = _read_csv(paths[v] / "metrics.csv")
     rows = [r for r in rows if not math.isnan(r.get("clipped_low", math.nan))]  # trained chunks
     if rows:
       clipped[v] = rows
@@ -119,7 +121,7 @@ def report(args) -> None:
       "|---|---|---:|---:|---:|---:|",
     ]
     for v, rows in clipped.items():
-      cfg = json.loads((here / "runs" / v / "config.json").read_text())
+      cfg = json.loads((paths[v] / "config.json").read_text())
       lo = [r["clipped_low"] for r in rows]
       hi = [r["clipped_high"] for r in rows]
       lines.append(
@@ -147,5 +149,6 @@ if __name__ == "__main__":
   p = sub.add_parser("report")
   p.add_argument("dir")
   p.add_argument("--threshold", type=float, default=800.0)
+  p.add_argument("--include", nargs="*", default=[], help="run dirs of other experiments")
   args = parser.parse_args()
   run_variant(args) if args.cmd == "run" else report(args)
