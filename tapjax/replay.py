@@ -166,10 +166,16 @@ def sample_staged(
 ) -> Transition:
   """``sample`` of the buffer as it would be after adding the staged rows; ``state`` is only
   read. Needs K <= capacity (``TrainConfig`` checks chunk_steps against the capacity)."""
-  capacity = state.r_t.shape[0]
-  size = jnp.minimum(state.size + stage.count, capacity)
-  idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(size, 1))
-  return _staged_rows(state, stage, idx)
+  return _staged_rows(state, stage, _draw_staged(state, stage, key, batch_size))
+
+
+def _draw_staged(
+  state: ReplayState | CompactReplayState, stage: Staging, key: chex.Array, batch_size: int
+) -> chex.Array:
+  """Uniform row indices of the buffer with the staged rows added (shared by both samplers,
+  so one key draws the same rows whatever n is)."""
+  size = jnp.minimum(state.size + stage.count, state.r_t.shape[0])
+  return jax.random.randint(key, (batch_size,), 0, jnp.maximum(size, 1))
 
 
 def _staged_rows(
@@ -245,10 +251,7 @@ def sample_n_staged(
   ``n = 1`` gives its sample exactly. Needs n <= capacity."""
   if n == 1:
     return sample_staged(state, stage, key, batch_size)
-  capacity = state.r_t.shape[0]
-  size = jnp.minimum(state.size + stage.count, capacity)
-  idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(size, 1))
-  return _n_step_rows(state, stage, idx, n, gamma)
+  return _n_step_rows(state, stage, _draw_staged(state, stage, key, batch_size), n, gamma)
 
 
 def _n_step_rows(
