@@ -9,6 +9,8 @@ TRAIN_ARGS ?= --task cartpole_balance --shaping tap-self --seeds 2 --steps 30000
 
 TASK ?= humanoid_walk
 BENCH_ARGS ?=
+# pytest-xdist workers: XLA compiles on one core, and compiles dominate the suite.
+TEST_WORKERS ?= 2
 
 .PHONY: venv train test bench lint format clean
 
@@ -25,7 +27,7 @@ train: $(STAMP)
 	$(VENV)/bin/tapjax train $(TRAIN_ARGS)
 
 test: $(STAMP)
-	$(PY) -m pytest tests --durations=15
+	$(PY) -m pytest tests -n $(TEST_WORKERS) --dist loadgroup --durations=15
 
 bench: $(STAMP)
 	$(VENV)/bin/tapjax bench --task $(TASK) $(BENCH_ARGS)

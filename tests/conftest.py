@@ -1,12 +1,18 @@
 """Shared fixtures: one tiny config and its compiled trainer, reused across test modules."""
 
 import dataclasses
+import os
 from pathlib import Path
 
 import jax
 import pytest
 
-jax.config.update("jax_compilation_cache_dir", str(Path(__file__).parents[1] / ".jax_cache"))
+# One persistent cache per pytest-xdist worker: JAX writes cache entries without a lock, so two
+# workers writing the same entry could read an entry that another is still writing.
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER", "main")
+jax.config.update(
+  "jax_compilation_cache_dir", str(Path(__file__).parents[1] / ".jax_cache" / _WORKER)
+)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 from tapjax.config import TrainConfig  # noqa: E402

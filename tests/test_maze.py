@@ -15,6 +15,10 @@ MAZE = mz.make_maze()
 step_jit = jax.jit(mz.q_learning_step, static_argnums=0)
 evaluate_jit = jax.jit(mz.evaluate, static_argnums=0)
 UP, RIGHT, DOWN, LEFT = range(4)
+
+# One xdist worker runs the whole module: its module fixture trains a run.
+pytestmark = pytest.mark.xdist_group("maze")
+
 # Every run in this file shares one shape of compiled trainer per leading [V, N].
 TINY = dataclasses.replace(
   mz.MazeConfig(),

@@ -14,6 +14,9 @@ from tapjax.train import run
 
 from .conftest import tiny
 
+# One xdist worker runs the whole module: its module fixture trains a run.
+pytestmark = pytest.mark.xdist_group("priors")
+
 
 def _equal(a, b):
   la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
