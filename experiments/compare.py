@@ -90,10 +90,13 @@ def report(args) -> None:
   lines += [
     "",
     f"Per seed, mean ± 95% t-interval over seeds: AUC = trapezoid mean evaluation return over "
-    f"the evaluated steps; steps to {t:.0f} = first evaluation at or above {t:.0f}.",
+    f"the evaluated steps; steps to {t:.0f} = first evaluation at or above {t:.0f}, over the "
+    f"seeds that reach it; censored = the same with a seed that never reaches it counted at "
+    f"its last step (a lower bound on the mean over all seeds).",
     "",
-    f"| variant | seeds | last step | final mean | AUC | steps to {t:.0f} | seeds not reaching |",
-    "|---|---:|---:|---:|---:|---:|---:|",
+    f"| variant | seeds | last step | final mean | AUC | steps to {t:.0f} | censored | "
+    "seeds not reaching |",
+    "|---|---:|---:|---:|---:|---:|---:|---:|",
   ]
   for v, rows in runs.items():
     st = summary(rows, t)
@@ -102,7 +105,8 @@ def report(args) -> None:
     lines.append(
       f"| {v} | {st['seeds']} | {last} | {final:.1f} | {st['auc_mean']:.0f} ± "
       f"{st['auc_ci']:.0f} | {st['steps_to_threshold_mean']:.0f} ± "
-      f"{st['steps_to_threshold_ci']:.0f} | {st['seeds_not_reaching']} |"
+      f"{st['steps_to_threshold_ci']:.0f} | {st['steps_to_threshold_censored_mean']:.0f} ± "
+      f"{st['steps_to_threshold_censored_ci']:.0f} | {st['seeds_not_reaching']} |"
     )
   clipped = {}
   for v in runs:

@@ -64,12 +64,20 @@ def per_seed(rows: list[dict[str, Any]]) -> dict[int, tuple[np.ndarray, np.ndarr
 def summary(rows: list[dict[str, Any]], threshold: float) -> dict[str, Any]:
   """Per-seed area under the curve (the trapezoid mean return over the evaluated steps) and
   steps to the first evaluation at or above ``threshold``, each as mean and 95% t half-width
-  over seeds; seeds that never reach it are counted, and left out of the steps mean."""
+  over seeds. ``steps_to_threshold_*`` leaves out the seeds that never reach it (counted in
+  ``seeds_not_reaching``), which flatters a method whose slow seeds fail; the ``_censored``
+  pair counts such a seed at its last evaluated step instead, a lower bound on its true steps,
+  so the censored mean is a lower bound on the mean over all seeds."""
   seeds = per_seed(rows)
   auc = [np.trapezoid(r, s) / (s[-1] - s[0]) for s, r in seeds.values()]
-  reach = [int(s[np.argmax(r >= threshold)]) for s, r in seeds.values() if (r >= threshold).any()]
+  first = {
+    k: int(s[np.argmax(r >= threshold)]) for k, (s, r) in seeds.items() if (r >= threshold).any()
+  }
+  reach = list(first.values())
+  censored = [first.get(k, int(s[-1])) for k, (s, _) in seeds.items()]
   auc_mean, auc_half = mean_ci(np.array(auc))
   steps_mean, steps_half = mean_ci(np.array(reach)) if reach else (float("nan"), float("nan"))
+  cens_mean, cens_half = mean_ci(np.array(censored))
   return {
     "seeds": len(seeds),
     "auc_mean": auc_mean,
@@ -77,5 +85,7 @@ def summary(rows: list[dict[str, Any]], threshold: float) -> dict[str, Any]:
     "threshold": threshold,
     "steps_to_threshold_mean": steps_mean,
     "steps_to_threshold_ci": steps_half,
+    "steps_to_threshold_censored_mean": cens_mean,
+    "steps_to_threshold_censored_ci": cens_half,
     "seeds_not_reaching": len(seeds) - len(reach),
   }

@@ -36,3 +36,6 @@ def test_summary_auc_and_steps_to_threshold():
   s = summary(rows, threshold=8.0)
   assert s["auc_mean"] == 5.0 and s["seeds"] == 2
   assert s["steps_to_threshold_mean"] == 10.0 and s["seeds_not_reaching"] == 1
+  # Censored: seed 1 counts at its last evaluated step, 20; t_{0.975, 1} = 12.706, std = 7.071.
+  assert s["steps_to_threshold_censored_mean"] == 15.0
+  np.testing.assert_allclose(s["steps_to_threshold_censored_ci"], 12.7062 * 5.0, rtol=1e-4)
