@@ -72,6 +72,8 @@ def update_flops(config: TrainConfig, obs_dim: int, action_dim: int) -> float:
       macs += a + (2 if config.tap_critic == "q1" else 4) * c
     elif config.shaping in ("tap-same", "tap-cross"):
       macs += 2 * a + 4 * c  # the prior's actor and twins at s and s'
+    elif config.shaping == "hurl":
+      macs += a + 2 * c  # the prior's actor and twins at s' only
   return 2.0 * b * macs
 
 

@@ -19,7 +19,8 @@ class TrainConfig:
   """Base algorithm: td3 or d4pg."""
   shaping: str = "tap-self"
   """Shaping method: base (none), tap-self (live target networks as potential), tap-same or
-  tap-cross (frozen target networks of the --prior run, same task / another task)."""
+  tap-cross (frozen target networks of the --prior run, same task / another task), or hurl
+  (the HuRL baseline, heuristic = the --prior run's value function)."""
   seeds: int = 1
   """Number of seeds trained together in one process (vmapped)."""
   seed: int = 0
@@ -64,11 +65,17 @@ class TrainConfig:
   n_step: int = 1
   """n-step returns (TD3, D4PG; paper: 1); a window ends early at a time limit or terminal."""
   prior: str | None = None
-  """tap-same/tap-cross: run directory whose saved target networks are the frozen potential."""
+  """tap-same/tap-cross/hurl: run directory whose saved target networks are the frozen
+  potential (HuRL's heuristic)."""
   prior_step: int = 0
   """Which saved step of the --prior run to use (0: its latest)."""
   prior_seed: int = -1
   """Prior seed index for every target seed; -1: target seed i uses prior seed (i+1) mod N."""
+  hurl_lambda0: float = 0.7
+  """hurl: initial mixing coefficient lam0 (paper's 'regularization factor' 0.7); lam anneals
+  to 1, where HuRL is the base algorithm."""
+  hurl_ls_rate: float = 1.0
+  """hurl: lam reaches 1 after this fraction of the training epochs (HuRL's ls_rate)."""
   potential_every: int = 0
   """Save the target networks (a prior for later runs) every this many steps (0: only at the
   end); saves go to RUN_DIR/potentials/STEP and are all kept (about 1 MB per seed)."""
@@ -139,7 +146,16 @@ def validate(config: TrainConfig) -> None:
     )
   if config.prior and not potential.needs_prior:
     raise TapjaxError(
-      f"--prior is only used by --shaping tap-same or tap-cross, not {config.shaping!r}"
+      f"--prior is only used by --shaping tap-same, tap-cross or hurl, not {config.shaping!r}"
+    )
+  if not 0.0 <= config.hurl_lambda0 <= 1.0:
+    raise TapjaxError(f"--hurl-lambda0 must be in [0, 1], got {config.hurl_lambda0}")
+  if not config.hurl_ls_rate > 0.0:
+    raise TapjaxError(f"--hurl-ls-rate must be > 0, got {config.hurl_ls_rate}")
+  if potential.heuristic and config.n_step != 1:
+    raise TapjaxError(
+      f"--shaping {config.shaping} supports --n-step 1 only (HuRL's discount changes every "
+      f"step), got {config.n_step}"
     )
   if config.prior_seed < -1:
     raise TapjaxError(f"--prior-seed must be -1 or a seed index >= 0, got {config.prior_seed}")

@@ -14,11 +14,18 @@ and the shaped reward is ``r_t + rbar_t`` (Eq. 7). Which params ``p`` a potentia
   ``tapjax.priors``; phi is the prior run's own value function V_prior(s), and ``select``
   returns the frozen pytree carried in the train state, never updated.
 
+* ``hurl`` -- not PBRS: HuRL (Cheng et al., 2021), the baseline of the paper's Sec. 5, with the
+  heuristic h = V_prior of a frozen prior run. The critic learns with the reward
+  ``r + (1 - lam) * gamma * d * h(s')`` and the discount ``lam * gamma * d``, lam annealed from
+  ``--hurl-lambda0`` to 1 (``hurl_lambda``, ``heuristic_terms``); at lam = 1 it is the base
+  algorithm exactly.
+
 Adding a method is one ``Potential`` plus a registry line.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import chex
@@ -35,6 +42,8 @@ class Potential(NamedTuple):
   uses_agent_value: True if phi is the agent's state value V(p, obs) = Q_p(obs, pi_p(obs)).
   phi: otherwise the potential function (params, obs [B, obs_dim]) -> [B]; None is zero.
   needs_prior: True if the frozen params come from another run (``--prior``).
+  heuristic: True if phi is HuRL's heuristic h, mixed into reward and discount
+    (``heuristic_terms``), instead of a PBRS potential.
   """
 
   name: str
@@ -42,6 +51,7 @@ class Potential(NamedTuple):
   uses_agent_value: bool
   phi: Any = None
   needs_prior: bool = False
+  heuristic: bool = False
 
 
 def zero_phi(params: Any, obs: chex.Array) -> chex.Array:
@@ -61,6 +71,13 @@ POTENTIALS: dict[str, Potential] = {
   ),
   "tap-cross": Potential(
     "tap-cross", select=lambda agent, frozen: frozen, uses_agent_value=False, needs_prior=True
+  ),
+  "hurl": Potential(
+    "hurl",
+    select=lambda agent, frozen: frozen,
+    uses_agent_value=False,
+    needs_prior=True,
+    heuristic=True,
   ),
 }
 
@@ -99,3 +116,44 @@ def shaping_reward(
   chex.assert_shape(both, (2 * batch,))
   phi_tm1, phi_t = both[:batch], both[batch:]
   return jax.lax.stop_gradient(discount_t * phi_t - phi_tm1)
+
+
+_ARTANH_099 = math.atanh(0.99)
+
+
+def hurl_lambda(
+  updates: chex.Array, lambda0: float, epoch_updates: int, n_epochs: float
+) -> chex.Array:
+  """HuRL's mixing coefficient after ``updates`` critic updates, as in the authors' code:
+
+      lam_k = lam0 + (1 - lam0) * min(1, tanh(k / (N - 1) * artanh(0.99)) / 0.99)
+
+  clipped to [0, 1], with epoch k = updates // epoch_updates (it changes once per epoch) and
+  N = ls_rate * (training epochs) passed as ``n_epochs``; lam reaches 1 at epoch N - 1.
+  """
+  k = (updates // epoch_updates).astype(jnp.float32)
+  ramp = jnp.tanh(k / max(n_epochs - 1.0, 1.0) * _ARTANH_099) / 0.99
+  return jnp.clip(lambda0 + (1.0 - lambda0) * jnp.minimum(1.0, ramp), 0.0, 1.0)
+
+
+def heuristic_terms(
+  h: Any, params: Any, obs_t: chex.Array, discount_t: chex.Array, lam: chex.Array
+) -> tuple[chex.Array, chex.Array]:
+  """HuRL's reshaped problem on a batch: the extra reward ``(1 - lam) * discount_t * h(obs_t)``
+  and the new discount ``lam * discount_t`` (``discount_t`` includes gamma and is 0 at a true
+  terminal, which also masks h). The target is then ``r + extra + discount * Q'``.
+
+  Shapes: obs_t [B, obs_dim]; discount_t [B]; lam [] -> ([B], [B]).
+  """
+  chex.assert_rank([obs_t, discount_t, lam], [2, 1, 0])
+  h_t = h(params, obs_t)
+  chex.assert_equal_shape([h_t, discount_t])
+  extra = jax.lax.stop_gradient((1.0 - lam) * discount_t * h_t)
+  return extra, lam * discount_t
+
+
+def hurl_lambda_of(config: Any, updates: chex.Array) -> chex.Array:
+  """``hurl_lambda`` with a ``TrainConfig``'s schedule: an epoch is ``chunk_steps`` updates,
+  and the run trains (steps - start_steps) / chunk_steps epochs, times ``hurl_ls_rate``."""
+  epochs = (config.steps - config.start_steps) // config.chunk_steps
+  return hurl_lambda(updates, config.hurl_lambda0, config.chunk_steps, config.hurl_ls_rate * epochs)

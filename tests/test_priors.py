@@ -113,3 +113,20 @@ def test_bad_priors_are_clear_errors_before_any_compile(prior_run, tmp_path):
 def test_prior_flags_are_validated(overrides, message):
   with pytest.raises(TapjaxError, match=message):
     run(tiny(**overrides))
+
+
+def test_hurl_trains_with_a_frozen_heuristic_and_anneals_lambda(prior_run, tmp_path):
+  """HuRL's h is the prior's V, frozen; lam steps up once per epoch (chunk) and reaches 1."""
+  out, _ = prior_run
+  config = tiny(shaping="hurl", seeds=2, prior=str(out), out=str(tmp_path / "hurl"))
+  prior = load_prior(config)
+  result = run(config)
+  assert _equal(result.states.prior, prior.params)  # bit-identical after training: frozen
+  trained = [r for r in result.metrics if np.isfinite(r["hurl_lambda"])]
+  # 3 training chunks of 20 updates = HuRL's 3 epochs: lam_k = 0.7 + 0.3 tanh(k/2 artanh .99)/.99
+  lam = [0.7 + 0.3 * np.tanh(k / 2 * np.arctanh(0.99)) / 0.99 for k in range(3)]
+  for seed in range(2):
+    got = [r["hurl_lambda"] for r in trained if r["seed"] == seed]
+    np.testing.assert_allclose(got, lam, rtol=1e-5)
+  extra = [r["shaping_mean"] for r in trained]
+  assert all(np.isfinite(extra)) and any(e != 0.0 for e in extra[:-2])  # lam < 1: h enters

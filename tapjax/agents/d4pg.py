@@ -42,7 +42,13 @@ from tapjax.agents.base import (
   maybe_actor_step,
 )
 from tapjax.envs import Transition
-from tapjax.potentials import Potential, potential_phi, shaping_reward
+from tapjax.potentials import (
+  Potential,
+  heuristic_terms,
+  hurl_lambda_of,
+  potential_phi,
+  shaping_reward,
+)
 
 
 def categorical_l2_project(z_p: chex.Array, probs: chex.Array, z_q: chex.Array) -> chex.Array:
@@ -158,6 +164,9 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
       probs_t = jax.nn.softmax(logits_fn(targets.critic, batch.obs_t, a_t))
       if potential.name == "base":
         shaping_t = jnp.zeros_like(batch.r_t)
+      elif potential.heuristic:  # HuRL: extra reward and a smaller discount, not PBRS
+        lam = hurl_lambda_of(config, state.updates)
+        shaping_t, discount_t = heuristic_terms(phi, potential_params, batch.obs_t, discount_t, lam)
       else:
         shaping_t = shaping_reward(phi, potential_params, batch.obs_tm1, batch.obs_t, discount_t)
     target_probs, low, high = jax.vmap(d4pg_target, in_axes=(0, 0, 0, 0, None))(
@@ -181,6 +190,9 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
       "clipped_high": jnp.mean(high),
     }
 
+    if potential.heuristic:
+      metrics["hurl_lambda"] = lam
+
     def actor_loss(actor_params):
       a = networks.actor(actor_params, batch.obs_tm1)
       return -jnp.mean(mean_fn(logits_fn(critic_params, batch.obs_tm1, a)))
@@ -196,5 +208,5 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
     "shaping_mean",
     "clipped_low",
     "clipped_high",
-  )
+  ) + (("hurl_lambda",) if potential.heuristic else ())
   return Agent(init=init, act=act, value=value, update=update, metric_names=names)

@@ -22,7 +22,13 @@ from tapjax.agents.base import (
   maybe_actor_step,
 )
 from tapjax.envs import Transition
-from tapjax.potentials import Potential, potential_phi, shaping_reward
+from tapjax.potentials import (
+  Potential,
+  heuristic_terms,
+  hurl_lambda_of,
+  potential_phi,
+  shaping_reward,
+)
 
 
 def td3_target(
@@ -97,6 +103,9 @@ def make_td3(config, networks, potential: Potential) -> Agent:
       q_t = networks.critic(targets.critic, batch.obs_t, a_t)
       if potential.name == "base":
         shaping_t = jnp.zeros_like(batch.r_t)
+      elif potential.heuristic:  # HuRL: extra reward and a smaller discount, not PBRS
+        lam = hurl_lambda_of(config, state.updates)
+        shaping_t, discount_t = heuristic_terms(phi, potential_params, batch.obs_t, discount_t, lam)
       else:
         shaping_t = shaping_reward(phi, potential_params, batch.obs_tm1, batch.obs_t, discount_t)
     y = td3_target(batch.r_t, discount_t, q_t, shaping_t)
@@ -114,6 +123,9 @@ def make_td3(config, networks, potential: Potential) -> Agent:
       "target_mean": jnp.mean(y),
     }
 
+    if potential.heuristic:
+      metrics["hurl_lambda"] = lam
+
     def actor_loss(actor_params):
       a = networks.actor(actor_params, batch.obs_tm1)
       return -jnp.mean(networks.critic_member(critic_params, 0, batch.obs_tm1, a))
@@ -122,4 +134,5 @@ def make_td3(config, networks, potential: Potential) -> Agent:
     return state, metrics if a_loss is None else {**metrics, "actor_loss": a_loss}
 
   names = ("critic_loss", "actor_loss", "q_mean", "target_mean", "shaping_mean")
+  names += ("hurl_lambda",) if potential.heuristic else ()
   return Agent(init=init, act=act, value=value, update=update, metric_names=names)

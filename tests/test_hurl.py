@@ -1,0 +1,142 @@
+"""HuRL (Cheng et al., 2021), the paper's shaping baseline: schedule, target terms, updates."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tapjax.agents import TargetParams
+from tapjax.agents.d4pg import make_d4pg
+from tapjax.agents.td3 import make_td3
+from tapjax.config import validate
+from tapjax.envs import Transition
+from tapjax.errors import TapjaxError
+from tapjax.networks import make_networks
+from tapjax.potentials import get_potential, heuristic_terms, hurl_lambda, hurl_lambda_of
+
+from .conftest import tiny
+
+
+def _lambda_by_hand(updates, lambda0, epoch_updates, n_epochs):
+  k = updates // epoch_updates
+  ramp = math.tanh(k / (n_epochs - 1) * math.atanh(0.99)) / 0.99
+  return min(1.0, max(0.0, lambda0 + (1 - lambda0) * min(1.0, ramp)))
+
+
+def test_lambda_schedule_by_hand():
+  lam = lambda u: float(hurl_lambda(jnp.int32(u), 0.7, 10, 5.0))  # noqa: E731
+  for u in (0, 9, 10, 25, 39, 40, 49, 1000):
+    np.testing.assert_allclose(lam(u), _lambda_by_hand(u, 0.7, 10, 5.0), rtol=1e-6)
+  assert lam(0) == pytest.approx(0.7) and lam(9) == lam(0)  # changes once per epoch
+  per_epoch = [lam(10 * k) for k in range(5)]
+  assert all(a < b for a, b in zip(per_epoch, per_epoch[1:], strict=False))  # rises ...
+  assert per_epoch[-1] == pytest.approx(1.0, abs=1e-6) and lam(1000) == pytest.approx(1.0)
+  # The config's schedule: (80 - 20) / 20 = 3 training epochs of 20 updates, ls_rate 1.
+  config = tiny(shaping="hurl", prior="p", hurl_lambda0=0.5)
+  for u in (0, 20, 40, 59):
+    got = float(hurl_lambda_of(config, jnp.int32(u)))
+    np.testing.assert_allclose(got, _lambda_by_hand(u, 0.5, 20, 3), rtol=1e-6)
+
+
+def test_heuristic_terms_by_hand():
+  h = lambda p, obs: obs @ p  # noqa: E731
+  p = jnp.array([1.0, -2.0])
+  obs_t = jnp.array([[0.0, 1.0], [2.0, 0.5]])
+  discount_t = jnp.array([0.99, 0.0])  # the second row ends in a true terminal: h masked
+  extra, discount = heuristic_terms(h, p, obs_t, discount_t, jnp.float32(0.8))
+  np.testing.assert_allclose(extra, [0.2 * 0.99 * -2.0, 0.0], rtol=1e-6)
+  np.testing.assert_allclose(discount, [0.8 * 0.99, 0.0], rtol=1e-6)
+
+
+def _batch(key, b=8, obs_dim=5):
+  k = jax.random.split(key, 3)
+  return Transition(
+    obs_tm1=jax.random.normal(k[0], (b, obs_dim)),
+    a_tm1=jax.random.uniform(k[1], (b, 1), minval=-1, maxval=1),
+    r_t=jnp.linspace(0, 1, b),
+    discount_t=jnp.ones(b),
+    obs_t=jax.random.normal(k[2], (b, obs_dim)),
+  )
+
+
+def _targets(nets, seed):
+  return TargetParams(
+    actor=nets.actor_init(jax.random.PRNGKey(seed)),
+    critic=nets.critic_init(jax.random.PRNGKey(seed + 1)),
+  )
+
+
+def _hurl_agent(make, config, nets):
+  """The agent with h = V of the frozen prior's networks (what ``load_prior`` fills in)."""
+  value = make(config, nets, get_potential("base")).value
+  return make(config, nets, get_potential("hurl")._replace(phi=value)), value
+
+
+def test_td3_hurl_target_by_hand_and_lambda0_one_is_base_exactly():
+  config = tiny(shaping="hurl", prior="p", hidden=(8, 8))
+  nets = make_networks(5, 1, config.hidden)
+  agent, value = _hurl_agent(make_td3, config, nets)
+  state = agent.init(jax.random.PRNGKey(0))
+  state = state.replace(target_params=_targets(nets, 2), updates=jnp.int32(25))  # epoch 1
+  prior = _targets(nets, 4)
+  batch, key = _batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2)
+  _, metrics = agent.update(state, batch, prior, key, False)
+
+  lam = _lambda_by_hand(25, 0.7, 20, 3)
+  np.testing.assert_allclose(metrics["hurl_lambda"], lam, rtol=1e-6)
+  noise = np.clip(0.2 * np.asarray(jax.random.normal(key, batch.a_tm1.shape)), -0.5, 0.5)
+  a_t = np.clip(np.asarray(nets.actor(state.target_params.actor, batch.obs_t)) + noise, -1, 1)
+  q_t = np.asarray(nets.critic(state.target_params.critic, batch.obs_t, a_t)).min(axis=0)
+  h_t = np.asarray(value(prior, batch.obs_t))  # the prior's V at s' only, not at s
+  extra = (1 - lam) * 0.99 * h_t
+  y = np.asarray(batch.r_t) + extra + lam * 0.99 * q_t
+  np.testing.assert_allclose(metrics["shaping_mean"], extra.mean(), rtol=1e-5, atol=1e-6)
+  np.testing.assert_allclose(metrics["target_mean"], y.mean(), rtol=1e-5, atol=1e-6)
+  q = np.asarray(nets.critic(state.critic_params, batch.obs_tm1, batch.a_tm1))
+  np.testing.assert_allclose(metrics["critic_loss"], ((q - y) ** 2).mean(axis=1).sum(), rtol=1e-4)
+
+  # lam0 = 1: HuRL is the base algorithm, to the bit, actor step included.
+  one, _ = _hurl_agent(
+    make_td3, tiny(shaping="hurl", prior="p", hidden=(8, 8), hurl_lambda0=1.0), nets
+  )
+  base = make_td3(tiny(shaping="base", hidden=(8, 8)), nets, get_potential("base"))
+  s1, _ = one.update(state, batch, prior, key, True)
+  s0, _ = base.update(state, batch, None, key, True)
+  assert all(jax.tree.leaves(jax.tree.map(jnp.array_equal, s1, s0)))
+
+
+def test_d4pg_hurl_target_mean_by_hand():
+  config = tiny(algo="d4pg", policy_freq=1, shaping="hurl", prior="p", hidden=(16, 16))
+  nets = make_networks(5, 1, config.hidden, 1, config.num_atoms)
+  agent, value = _hurl_agent(make_d4pg, config, nets)
+  state = agent.init(jax.random.PRNGKey(0))
+  state = state.replace(
+    target_params=_targets(nets, 2), updates=jnp.int32(25)
+  )  # epoch 1 of 3: lam < 1
+  prior = _targets(nets, 4)
+  batch = _batch(jax.random.PRNGKey(1))
+  _, metrics = agent.update(state, batch, prior, jax.random.PRNGKey(2), False)
+
+  lam = _lambda_by_hand(25, 0.7, 20, 3)
+  assert lam < 0.99
+  np.testing.assert_allclose(metrics["hurl_lambda"], lam, rtol=1e-6)
+  v_t = np.asarray(value(state.target_params, batch.obs_t))  # bootstrap mean at (s', pi'(s'))
+  h_t = np.asarray(value(prior, batch.obs_t))
+  y = np.asarray(batch.r_t) + (1 - lam) * 0.99 * h_t + lam * 0.99 * v_t
+  np.testing.assert_allclose(metrics["target_mean"], y.mean(), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+  "overrides,message",
+  [
+    ({"hurl_lambda0": 1.5}, r"--hurl-lambda0 must be in \[0, 1\], got 1.5"),
+    ({"hurl_ls_rate": 0.0}, "--hurl-ls-rate must be > 0, got 0.0"),
+    ({"n_step": 3}, "--shaping hurl supports --n-step 1 only"),
+    ({"prior": None}, "--shaping hurl needs --prior RUN_DIR"),
+  ],
+)
+def test_hurl_flags_are_validated(overrides, message):
+  with pytest.raises(TapjaxError, match=message):
+    validate(tiny(**{"shaping": "hurl", "prior": "p", **overrides}))
