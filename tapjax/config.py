@@ -20,7 +20,7 @@ class TrainConfig:
   shaping: str = "tap-self"
   """Shaping method: base (none), tap-self (live target networks as potential), tap-same or
   tap-cross (frozen target networks of the --prior run, same task / another task), or hurl
-  (the HuRL baseline, heuristic = the --prior run's value function)."""
+  (the HuRL baseline, its heuristic from the --prior run: see --hurl-heuristic)."""
   seeds: int = 1
   """Number of seeds trained together in one process (vmapped)."""
   seed: int = 0
@@ -66,7 +66,7 @@ class TrainConfig:
   """n-step returns (TD3, D4PG; paper: 1); a window ends early at a time limit or terminal."""
   prior: str | None = None
   """tap-same/tap-cross/hurl: run directory whose saved target networks are the frozen
-  potential (HuRL's heuristic)."""
+  potential (hurl: the snapshots its heuristic is fit on, or that heuristic)."""
   prior_step: int = 0
   """Which saved step of the --prior run to use (0: its latest)."""
   prior_seed: int = -1
@@ -76,6 +76,13 @@ class TrainConfig:
   to 1, where HuRL is the base algorithm."""
   hurl_ls_rate: float = 1.0
   """hurl: lam reaches 1 after this fraction of the training epochs (HuRL's ls_rate)."""
+  hurl_heuristic: str = "mc"
+  """hurl: h is a value net fit to Monte-Carlo returns of the prior's saved snapshots (mc, the
+  paper's HuRL-MC) or the prior's own critic value V_prior (critic)."""
+  hurl_mc_episodes: int = 2
+  """hurl mc: episodes rolled out on the target task by each saved snapshot of the prior."""
+  hurl_mc_fit_steps: int = 2000
+  """hurl mc: Adam steps (batch --batch-size, rate --critic-lr) of the value regression."""
   potential_every: int = 0
   """Save the target networks (a prior for later runs) every this many steps (0: only at the
   end); saves go to RUN_DIR/potentials/STEP and are all kept (about 1 MB per seed)."""
@@ -152,6 +159,8 @@ def validate(config: TrainConfig) -> None:
     raise TapjaxError(f"--hurl-lambda0 must be in [0, 1], got {config.hurl_lambda0}")
   if not config.hurl_ls_rate > 0.0:
     raise TapjaxError(f"--hurl-ls-rate must be > 0, got {config.hurl_ls_rate}")
+  if config.hurl_heuristic not in ("mc", "critic"):
+    raise TapjaxError(f"--hurl-heuristic must be 'mc' or 'critic', got {config.hurl_heuristic!r}")
   if potential.heuristic and config.n_step != 1:
     raise TapjaxError(
       f"--shaping {config.shaping} supports --n-step 1 only (HuRL's discount changes every "
@@ -170,6 +179,8 @@ def validate(config: TrainConfig) -> None:
     "buffer_size",
     "policy_freq",
     "keep_checkpoints",
+    "hurl_mc_episodes",
+    "hurl_mc_fit_steps",
   )
   for name in positive:
     value = getattr(config, name)

@@ -14,11 +14,12 @@ and the shaped reward is ``r_t + rbar_t`` (Eq. 7). Which params ``p`` a potentia
   ``tapjax.priors``; phi is the prior run's own value function V_prior(s), and ``select``
   returns the frozen pytree carried in the train state, never updated.
 
-* ``hurl`` -- not PBRS: HuRL (Cheng et al., 2021), the baseline of the paper's Sec. 5, with the
-  heuristic h = V_prior of a frozen prior run. The critic learns with the reward
-  ``r + (1 - lam) * gamma * d * h(s')`` and the discount ``lam * gamma * d``, lam annealed from
-  ``--hurl-lambda0`` to 1 (``hurl_lambda``, ``heuristic_terms``); at lam = 1 it is the base
-  algorithm exactly.
+* ``hurl`` -- not PBRS: HuRL (Cheng et al., 2021), the baseline of the paper's Sec. 5, with a
+  frozen heuristic h from a prior run: a value net fit to Monte-Carlo returns of its snapshots
+  (``tapjax.heuristics``, HuRL-MC as the paper) or its own V_prior. The critic learns with
+  the reward ``r + (1 - lam) * gamma * d * h(s')`` and the discount ``lam * gamma * d``, lam
+  annealed from ``--hurl-lambda0`` to 1 (``hurl_lambda``, ``heuristic_terms``); at lam = 1 it
+  is the base algorithm exactly.
 
 Adding a method is one ``Potential`` plus a registry line.
 """

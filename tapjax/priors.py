@@ -36,8 +36,9 @@ class Prior(NamedTuple):
   config: TrainConfig
   step: int
   phi: Any  # (TargetParams, obs [B, obs_dim]) -> [B]
-  params: Any  # TargetParams, leaves [seeds, ...]
+  params: Any  # TargetParams (HuRL-MC: the fitted heuristic's params), leaves [seeds, ...]
   prior_seeds: tuple[int, ...]  # prior seed index used by each target seed
+  fit_loss: Any = None  # HuRL-MC: the final regression loss per target seed
 
 
 def save_potential(run_dir: Path, step: int, target_params: Any) -> None:
@@ -146,13 +147,41 @@ def value_function(config: TrainConfig) -> Any:
   return _prior_agent(config).value
 
 
+def snapshot_steps(run_dir: Path, max_step: int = 0) -> list[int]:
+  """The saved stages of a run (``potentials/``, else its checkpoints) up to ``max_step``
+  (0: all)."""
+  saved = checkpoint.steps(run_dir / POTENTIALS_DIR) or checkpoint.steps(run_dir / "checkpoints")
+  return [s for s in saved if max_step == 0 or s <= max_step]
+
+
 def load_prior(config: TrainConfig) -> Prior:
   """Restores the frozen prior named by ``config.prior`` for each of ``config.seeds`` seeds.
-  Every check runs before anything is compiled."""
+  Every check runs before anything is compiled. For ``--shaping hurl`` with
+  ``--hurl-heuristic mc`` the prior's snapshots up to ``--prior-step`` are rolled out on the
+  target task and a value network is fit to their returns (``tapjax.heuristics``); its params
+  are the frozen pytree."""
   run_dir, prior = _prior_config(config)
   check_compatible(config, prior)
   prior_seeds = seed_map(config.seeds, prior.seeds, config.prior_seed)
-  targets, step = _restore_targets(run_dir, prior, config.prior_step)
   index = np.asarray(prior_seeds)
+  if config.shaping == "hurl" and config.hurl_heuristic == "mc":
+    return _fit_heuristic(config, run_dir, prior, prior_seeds)
+  targets, step = _restore_targets(run_dir, prior, config.prior_step)
   params = jax.tree.map(lambda x: np.asarray(x)[index], targets)
   return Prior(prior, step, value_function(prior), params, prior_seeds)
+
+
+def _fit_heuristic(config, run_dir: Path, prior: TrainConfig, prior_seeds) -> Prior:
+  from tapjax.envs import make_env
+  from tapjax.heuristics import fit_mc_heuristic
+
+  steps = snapshot_steps(run_dir, config.prior_step)
+  if not steps:
+    _restore_targets(run_dir, prior, config.prior_step)  # raises, listing the saved steps
+  actors = [_restore_targets(run_dir, prior, s)[0].actor for s in steps]
+  index = np.asarray(prior_seeds)
+  # [target seeds, snapshots, ...]: target seed i rolls out every stage of its prior seed.
+  snapshots = jax.tree.map(lambda *xs: np.stack([np.asarray(x)[index] for x in xs], 1), *actors)
+  env = make_env(config.task, config.episode_length)
+  h, params, loss = fit_mc_heuristic(config, env, _prior_agent(prior).act, snapshots)
+  return Prior(prior, steps[-1], h, params, tuple(prior_seeds), loss)

@@ -13,6 +13,7 @@ from tapjax.agents.td3 import make_td3
 from tapjax.config import validate
 from tapjax.envs import Transition
 from tapjax.errors import TapjaxError
+from tapjax.heuristics import discounted_returns, label_steps, make_fit
 from tapjax.networks import make_networks
 from tapjax.potentials import get_potential, heuristic_terms, hurl_lambda, hurl_lambda_of
 
@@ -135,8 +136,38 @@ def test_d4pg_hurl_target_mean_by_hand():
     ({"hurl_ls_rate": 0.0}, "--hurl-ls-rate must be > 0, got 0.0"),
     ({"n_step": 3}, "--shaping hurl supports --n-step 1 only"),
     ({"prior": None}, "--shaping hurl needs --prior RUN_DIR"),
+    ({"hurl_heuristic": "oracle"}, "--hurl-heuristic must be 'mc' or 'critic', got 'oracle'"),
+    ({"hurl_mc_episodes": 0}, "--hurl-mc-episodes must be a positive integer, got 0"),
   ],
 )
 def test_hurl_flags_are_validated(overrides, message):
   with pytest.raises(TapjaxError, match=message):
     validate(tiny(**{"shaping": "hurl", "prior": "p", **overrides}))
+
+
+def test_discounted_returns_by_hand():
+  r = jnp.array([1.0, 2.0, 3.0, 4.0])
+  alive = jnp.array([True, True, True, False])  # a fault at the last step: dropped, no credit
+  g = discounted_returns(r, alive, 0.5)
+  np.testing.assert_allclose(g, [1 + 0.5 * 3.5, 2 + 0.5 * 3.0, 3.0, 0.0], rtol=1e-6)
+
+
+def test_value_fit_regresses_the_weighted_rows_only():
+  k = jax.random.split(jax.random.PRNGKey(0), 2)
+  obs = jax.random.normal(k[0], (512, 3))
+  g = obs @ jnp.array([1.0, -2.0, 0.5]) + 3.0
+  weight = (jnp.arange(512) % 4 != 0).astype(jnp.float32)  # every 4th row is not a sample ...
+  g = jnp.where(weight > 0, g, 1e3)  # ... and carries a label that would wreck the fit
+  fit, apply = make_fit((32, 32), steps=1500, batch_size=64, lr=3e-3)
+  params, loss = jax.jit(fit)(obs, g, weight, k[1])
+  pred = apply(params, obs)
+  mse = float(jnp.sum(weight * (pred - g) ** 2) / jnp.sum(weight))
+  var = float(jnp.var(g[weight > 0]))
+  assert mse < 0.02 * var and float(loss) < 0.05 * var, (mse, var, float(loss))
+
+
+def test_labels_stop_where_the_time_limit_cuts_the_return_by_more_than_one_percent():
+  assert label_steps(1000, 0.99) == 1000 - 459  # 0.99^459 < 0.01 < 0.99^458
+  assert 0.99**459 < 0.01 < 0.99**458
+  assert label_steps(30, 0.99) == 15  # short episodes: the first half
+  assert label_steps(1000, 1.0) == 500

@@ -116,10 +116,25 @@ def test_prior_flags_are_validated(overrides, message):
 
 
 def test_hurl_trains_with_a_frozen_heuristic_and_anneals_lambda(prior_run, tmp_path):
-  """HuRL's h is the prior's V, frozen; lam steps up once per epoch (chunk) and reaches 1."""
+  """HuRL-MC: a value net fit on rollouts of the prior's snapshots (steps 40 and 80), frozen;
+  lam steps up once per epoch (chunk) and reaches 1."""
   out, _ = prior_run
-  config = tiny(shaping="hurl", seeds=2, prior=str(out), out=str(tmp_path / "hurl"))
+  critic = load_prior(tiny(shaping="hurl", hurl_heuristic="critic", seeds=2, prior=str(out)))
+  same = load_prior(tiny(shaping="tap-same", seeds=2, prior=str(out)))
+  assert _equal(critic.params, same.params)  # h = V_prior, the same nets as TAP-Same
+  config = tiny(
+    shaping="hurl",
+    seeds=2,
+    prior=str(out),
+    hurl_mc_episodes=1,
+    hurl_mc_fit_steps=50,
+    out=str(tmp_path / "hurl"),
+  )
   prior = load_prior(config)
+  assert prior.step == 80 and prior.prior_seeds == (1, 0)
+  assert set(jax.tree.leaves(jax.tree.map(lambda x: x.shape[0], prior.params))) == {2}
+  assert "Dense_0" in prior.params and np.isfinite(prior.fit_loss).all()  # an MLP h, fitted
+  assert not _equal(_slice(prior.params, 0), _slice(prior.params, 1))  # one fit per seed
   result = run(config)
   assert _equal(result.states.prior, prior.params)  # bit-identical after training: frozen
   trained = [r for r in result.metrics if np.isfinite(r["hurl_lambda"])]
