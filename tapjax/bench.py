@@ -55,16 +55,24 @@ def update_flops(config: TrainConfig, obs_dim: int, action_dim: int) -> float:
   (2C). TAP-Self adds the target actor on s (A) and the target critics at (s', pi'(s')) and
   (s, pi'(s)): 4C with ``tap_critic=min``, 2C with ``q1``. D4PG has one critic with
   ``num_atoms`` outputs (C'), actor every update: A + C' + 3C' + 3A + 2C'; TAP-Self adds A + C'.
+  A frozen prior (TAP-Same/Cross) adds its actor and critics at s and s' (2A + 4C; D4PG
+  2A + 2C'); HuRL evaluates h at s' only: its value net V (HuRL-MC) or the prior's A + 2C.
+  Counted with this run's widths.
   """
   config = resolve(config)
   h = list(config.hidden)
   a = _mlp_macs([obs_dim, *h, action_dim])
   b = config.batch_size
+  v = _mlp_macs([obs_dim, *h, 1])  # HuRL-MC's value net
   if config.algo == "d4pg":
     c = _mlp_macs([obs_dim + action_dim, *h, config.num_atoms])
     macs = a + c + 3 * c + (3 * a + 2 * c) / config.policy_freq
     if config.shaping == "tap-self":
       macs += a + c
+    elif config.shaping in ("tap-same", "tap-cross"):
+      macs += 2 * a + 2 * c  # the prior's actor and critic at s and s'
+    elif config.shaping == "hurl":  # h at s' only
+      macs += v if config.hurl_heuristic == "mc" else a + c
   else:
     c = _mlp_macs([obs_dim + action_dim, *h, 1])
     macs = a + 2 * c + 6 * c + (3 * a + 2 * c) / config.policy_freq
@@ -72,8 +80,8 @@ def update_flops(config: TrainConfig, obs_dim: int, action_dim: int) -> float:
       macs += a + (2 if config.tap_critic == "q1" else 4) * c
     elif config.shaping in ("tap-same", "tap-cross"):
       macs += 2 * a + 4 * c  # the prior's actor and twins at s and s'
-    elif config.shaping == "hurl":
-      macs += a + 2 * c  # the prior's actor and twins at s' only
+    elif config.shaping == "hurl":  # h at s' only
+      macs += v if config.hurl_heuristic == "mc" else a + 2 * c
   return 2.0 * b * macs
 
 

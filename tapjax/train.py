@@ -479,5 +479,9 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
       "wall_time_s": round(wall(), 1),
       "final_eval_mean": float(np.mean([r["return"] for r in evals if r["step"] == step])),
     }
+    if prior is not None:  # which prior stage and seeds shaped this run
+      summary |= {"prior_step": prior.step, "prior_seeds": list(prior.prior_seeds)}
+      if prior.fit_loss is not None:  # HuRL-MC: final regression MSE of h per seed
+        summary["heuristic_fit_mse"] = [round(float(x), 6) for x in prior.fit_loss]
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
   return RunResult(config, states, evals, metrics_rows, out)

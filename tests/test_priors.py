@@ -1,6 +1,7 @@
 """TAP-Same / TAP-Cross: frozen priors restored from another run's saved target networks."""
 
 import dataclasses
+import json
 import shutil
 
 import jax
@@ -137,6 +138,9 @@ def test_hurl_trains_with_a_frozen_heuristic_and_anneals_lambda(prior_run, tmp_p
   assert not _equal(_slice(prior.params, 0), _slice(prior.params, 1))  # one fit per seed
   result = run(config)
   assert _equal(result.states.prior, prior.params)  # bit-identical after training: frozen
+  summary = json.loads((tmp_path / "hurl" / "summary.json").read_text())
+  assert summary["prior_step"] == 80 and summary["prior_seeds"] == [1, 0]
+  np.testing.assert_allclose(summary["heuristic_fit_mse"], prior.fit_loss, rtol=1e-5)
   trained = [r for r in result.metrics if np.isfinite(r["hurl_lambda"])]
   # 3 training chunks of 20 updates = HuRL's 3 epochs: lam_k = 0.7 + 0.3 tanh(k/2 artanh .99)/.99
   lam = [0.7 + 0.3 * np.tanh(k / 2 * np.arctanh(0.99)) / 0.99 for k in range(3)]
