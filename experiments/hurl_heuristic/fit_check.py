@@ -3,13 +3,15 @@
     PYTHONPATH=. .venv/bin/python experiments/hurl_heuristic/fit_check.py [PRIOR_RUN] [TASK]
 
 Fits h for 2 target seeds from every saved snapshot of PRIOR_RUN (default: the committed
-cartpole_balance TD3 Base run, 10 snapshots at 10k..100k), then rolls out the prior seed that
-feeds target seed 0 at its final snapshot (no noise, a fresh initial state) and compares h with
-that episode's discounted returns on the labelled steps, and with the prior's own V_prior.
+cartpole_balance TD3 Base run, which saved its target networks at 100k only: one snapshot), then
+rolls out the prior seed that feeds target seed 0 at its final snapshot (no noise, a fresh
+initial state) and compares h with that episode's discounted returns on the labelled steps, and
+with the prior's own V_prior.
 """
 
 import sys
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -17,7 +19,7 @@ import numpy as np
 from tapjax.config import TrainConfig
 from tapjax.envs import make_env
 from tapjax.heuristics import label_steps, make_rollout
-from tapjax.priors import _prior_agent, load_prior, load_targets
+from tapjax.priors import _prior_agent, load_prior, load_targets, snapshot_steps
 
 prior_dir = sys.argv[1] if len(sys.argv) > 1 else "experiments/cartpole_balance_td3/runs/base"
 task = sys.argv[2] if len(sys.argv) > 2 else "cartpole_balance"
@@ -25,8 +27,8 @@ config = TrainConfig(task=task, shaping="hurl", prior=prior_dir, seeds=2)
 t = time.time()
 prior = load_prior(config)
 print(
-  f"load_prior (rollouts + fit, compile included): {time.time() - t:.1f} s; snapshots up to "
-  f"step {prior.step}; final fit MSE per seed: {np.round(prior.fit_loss, 3)}"
+  f"load_prior (rollouts + fit, compile included): {time.time() - t:.1f} s; snapshots "
+  f"{snapshot_steps(Path(prior_dir))}; final fit MSE per seed: {np.round(prior.fit_loss, 3)}"
 )
 prior_config, targets, _ = load_targets(prior_dir)
 env = make_env(task, config.episode_length)
