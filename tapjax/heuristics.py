@@ -84,22 +84,28 @@ def make_rollout(env, act, episodes: int, noise: float, gamma: float):
 
 
 def value_net(hidden: tuple[int, ...]):
-  """(init(key, obs_dim) -> params, apply(params, obs [B, obs_dim]) -> [B])."""
+  """(init(key, obs_dim) -> MLP params, apply(params, obs [B, obs_dim]) -> [B]). ``apply``
+  takes ``{"net": MLP params, "lo": [], "hi": []}`` and clips to [lo, hi]: the range of the
+  returns h was fit on. Off the states it saw, an MLP extrapolates freely (on cartpole_balance,
+  fit on a balancing policy's states, it gave 57-287 on random-action states whose returns
+  average 28; HuRL then drove the critic's values past 500)."""
   mlp = MLP(tuple(hidden), 1)
 
   def init(key, obs_dim):
     return mlp.init(key, jnp.zeros((1, obs_dim), jnp.float32))["params"]
 
   def apply(params, obs):
-    return mlp.apply({"params": params}, obs)[..., 0]
+    return jnp.clip(mlp.apply({"params": params["net"]}, obs)[..., 0], params["lo"], params["hi"])
 
   return init, apply
 
 
 def make_fit(hidden: tuple[int, ...], steps: int, batch_size: int, lr: float):
   """``fit(obs [N, d], G [N], weight [N], key) -> (params, final loss)``: Adam on the weighted
-  mean squared error, minibatches drawn uniformly from the rows with weight > 0."""
+  mean squared error, minibatches drawn uniformly from the rows with weight > 0; ``params``
+  also hold the range of those rows' returns, which ``apply`` clips to."""
   init, apply = value_net(hidden)
+  mlp_apply = lambda params, obs: apply({"net": params, "lo": -jnp.inf, "hi": jnp.inf}, obs)  # noqa: E731
   opt = optax.adam(lr)
 
   def fit(obs, g, weight, key):
@@ -108,7 +114,7 @@ def make_fit(hidden: tuple[int, ...], steps: int, batch_size: int, lr: float):
     p_row = weight / jnp.sum(weight)
 
     def loss_fn(params, idx):
-      return jnp.mean(jnp.square(apply(params, obs[idx]) - g[idx]))
+      return jnp.mean(jnp.square(mlp_apply(params, obs[idx]) - g[idx]))
 
     def step(carry, k):
       params, opt_state = carry
@@ -120,7 +126,9 @@ def make_fit(hidden: tuple[int, ...], steps: int, batch_size: int, lr: float):
     (params, _), losses = jax.lax.scan(
       step, (params, opt.init(params)), jax.random.split(k_batch, steps)
     )
-    return params, losses[-1]
+    labelled = weight > 0
+    lo, hi = jnp.min(jnp.where(labelled, g, jnp.inf)), jnp.max(jnp.where(labelled, g, -jnp.inf))
+    return {"net": params, "lo": lo, "hi": hi}, losses[-1]
 
   return fit, apply
 

@@ -164,6 +164,13 @@ def test_value_fit_regresses_the_weighted_rows_only():
   mse = float(jnp.sum(weight * (pred - g) ** 2) / jnp.sum(weight))
   var = float(jnp.var(g[weight > 0]))
   assert mse < 0.02 * var and float(loss) < 0.05 * var, (mse, var, float(loss))
+  # Far off the data h stays inside the range of the returns it was fit on.
+  labels = g[weight > 0]
+  np.testing.assert_allclose([params["lo"], params["hi"]], [labels.min(), labels.max()])
+  far = apply(params, 100.0 * obs)
+  assert float(far.min()) >= float(labels.min()) and float(far.max()) <= float(labels.max())
+  unclipped = apply({**params, "lo": -jnp.inf, "hi": jnp.inf}, 100.0 * obs)
+  assert float(jnp.max(jnp.abs(unclipped))) > float(labels.max())  # the clip is what holds it
 
 
 def test_labels_stop_where_the_time_limit_cuts_the_return_by_more_than_one_percent():

@@ -134,7 +134,8 @@ def test_hurl_trains_with_a_frozen_heuristic_and_anneals_lambda(prior_run, tmp_p
   prior = load_prior(config)
   assert prior.step == 80 and prior.prior_seeds == (1, 0)
   assert set(jax.tree.leaves(jax.tree.map(lambda x: x.shape[0], prior.params))) == {2}
-  assert "Dense_0" in prior.params and np.isfinite(prior.fit_loss).all()  # an MLP h, fitted
+  assert "Dense_0" in prior.params["net"] and np.isfinite(prior.fit_loss).all()  # an MLP h
+  assert (prior.params["lo"] <= prior.params["hi"]).all()  # and the range it is clipped to
   assert not _equal(_slice(prior.params, 0), _slice(prior.params, 1))  # one fit per seed
   result = run(config)
   assert _equal(result.states.prior, prior.params)  # bit-identical after training: frozen
