@@ -11,13 +11,13 @@ from tapjax.agents import TargetParams
 from tapjax.agents.d4pg import make_d4pg
 from tapjax.agents.td3 import make_td3
 from tapjax.config import validate
-from tapjax.envs import Transition
 from tapjax.errors import TapjaxError
 from tapjax.heuristics import discounted_returns, label_steps, make_fit
 from tapjax.networks import make_networks
 from tapjax.potentials import get_potential, heuristic_terms, hurl_lambda, hurl_lambda_of
 
 from .conftest import tiny
+from .test_td3 import _batch
 
 
 def _lambda_by_hand(updates, lambda0, epoch_updates, n_epochs):
@@ -49,17 +49,6 @@ def test_heuristic_terms_by_hand():
   extra, discount = heuristic_terms(h, p, obs_t, discount_t, jnp.float32(0.8))
   np.testing.assert_allclose(extra, [0.2 * 0.99 * -2.0, 0.0], rtol=1e-6)
   np.testing.assert_allclose(discount, [0.8 * 0.99, 0.0], rtol=1e-6)
-
-
-def _batch(key, b=8, obs_dim=5):
-  k = jax.random.split(key, 3)
-  return Transition(
-    obs_tm1=jax.random.normal(k[0], (b, obs_dim)),
-    a_tm1=jax.random.uniform(k[1], (b, 1), minval=-1, maxval=1),
-    r_t=jnp.linspace(0, 1, b),
-    discount_t=jnp.ones(b),
-    obs_t=jax.random.normal(k[2], (b, obs_dim)),
-  )
 
 
 def _targets(nets, seed):
