@@ -163,10 +163,10 @@ def load_prior(config: TrainConfig) -> Prior:
   run_dir, prior = _prior_config(config)
   check_compatible(config, prior)
   prior_seeds = seed_map(config.seeds, prior.seeds, config.prior_seed)
-  index = np.asarray(prior_seeds)
   if config.shaping == "hurl" and config.hurl_heuristic == "mc":
     return _fit_heuristic(config, run_dir, prior, prior_seeds)
   targets, step = _restore_targets(run_dir, prior, config.prior_step)
+  index = np.asarray(prior_seeds)
   params = jax.tree.map(lambda x: np.asarray(x)[index], targets)
   return Prior(prior, step, value_function(prior), params, prior_seeds)
 
