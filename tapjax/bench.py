@@ -57,6 +57,7 @@ def update_flops(config: TrainConfig, obs_dim: int, action_dim: int) -> float:
   ``num_atoms`` outputs (C'), actor every update: A + C' + 3C' + 3A + 2C'; TAP-Self adds A + C'.
   A frozen prior (TAP-Same/Cross) adds its actor and critics at s and s' (2A + 4C; D4PG
   2A + 2C'); HuRL evaluates h at s' only: its value net V (HuRL-MC) or the prior's A + 2C.
+  DPBRS's potential is a scalar formula of the return so far: nothing is counted for it.
   Counted with this run's widths.
   """
   config = resolve(config)
@@ -166,7 +167,9 @@ def updates(config: TrainConfig, seeds: int, n: int = 20, reps: int = 3) -> dict
   def init(key):
     k_agent, k_data = jax.random.split(key)
     # Random rows in the run's layout (compact: one long segment, obs_t = the next row's).
-    buf = replay_lib.init(rows, spec.obs_dim, spec.action_dim, config.compact_replay)
+    buf = replay_lib.init(
+      rows, spec.obs_dim, spec.action_dim, config.compact_replay, returns=potential.episodic
+    )
     fill = jax.random.uniform(k_data, (rows, 2 * spec.obs_dim + spec.action_dim + 1))
     o, a = spec.obs_dim, spec.action_dim
     buf = buf.replace(
@@ -176,11 +179,15 @@ def updates(config: TrainConfig, seeds: int, n: int = 20, reps: int = 3) -> dict
       discount_t=jnp.ones(rows),
       size=jnp.asarray(rows, jnp.int32),
     )
+    if potential.episodic:  # DPBRS: returns so far in [0, 100], the range of DMC returns
+      buf = buf.replace(g_tm1=100.0 * fill[:, o + a])
     if config.compact_replay:
       buf = buf.replace(tail=fill[0, o + a + 1 :])
     else:
       buf = buf.replace(obs_t=fill[:, o + a + 1 :])
     return agent.init(k_agent), buf, key
+
+  frozen = jnp.array([0.0, 100.0]) if potential.episodic else None  # DPBRS's [G_min, G_max]
 
   def run_updates(carry):
     state, buf, key = carry
@@ -191,7 +198,7 @@ def updates(config: TrainConfig, seeds: int, n: int = 20, reps: int = 3) -> dict
         key, k_sample, k_update = jax.random.split(key, 3)
         batch = replay_lib.sample(buf, k_sample, config.batch_size)
         last = j == config.policy_freq - 1
-        state, _ = agent.update(state, batch, potential.select(state, None), k_update, last)
+        state, _ = agent.update(state, batch, potential.select(state, frozen), k_update, last)
       return (state, key), None
 
     (state, key), _ = jax.lax.scan(period, (state, key), None, length=n // config.policy_freq)

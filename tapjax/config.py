@@ -19,8 +19,9 @@ class TrainConfig:
   """Base algorithm: td3 or d4pg."""
   shaping: str = "tap-self"
   """Shaping method: base (none), tap-self (live target networks as potential), tap-same or
-  tap-cross (frozen target networks of the --prior run, same task / another task), or hurl
-  (the HuRL baseline, its heuristic from the --prior run: see --hurl-heuristic)."""
+  tap-cross (frozen target networks of the --prior run, same task / another task), hurl
+  (the HuRL baseline, its heuristic from the --prior run: see --hurl-heuristic) or dpbrs (the
+  DPBRS baseline: the episode's return so far, scaled by the range of completed returns)."""
   seeds: int = 1
   """Number of seeds trained together in one process (vmapped)."""
   seed: int = 0
@@ -165,6 +166,11 @@ def validate(config: TrainConfig) -> None:
     raise TapjaxError(
       f"--shaping {config.shaping} supports --n-step 1 only (HuRL's discount changes every "
       f"step), got {config.n_step}"
+    )
+  if potential.episodic and config.n_step != 1:
+    raise TapjaxError(
+      f"--shaping {config.shaping} supports --n-step 1 only (its potential needs the return "
+      f"so far at the window's end, which the buffer does not keep), got {config.n_step}"
     )
   if config.prior_seed < -1:
     raise TapjaxError(f"--prior-seed must be -1 or a seed index >= 0, got {config.prior_seed}")

@@ -91,6 +91,8 @@ class Transition(NamedTuple):
   r_t: chex.Array  # []
   discount_t: chex.Array  # [] 1 unless obs_t is a true terminal (DMC has none); not gamma
   obs_t: chex.Array  # [obs_dim] the true next observation, also at a time limit
+  g_tm1: chex.Array | None = None  # [] the episode's return before this step (DPBRS); None
+  # where it is not kept (a replay buffer stores it only for --shaping dpbrs)
 
 
 @struct.dataclass
@@ -147,6 +149,7 @@ def make_env(task: str, episode_length: int = 1000) -> Env:
       r_t=nxt.reward.astype(jnp.float32),
       discount_t=jnp.ones((), jnp.float32),
       obs_t=nxt.obs,
+      g_tm1=state.episode_return,
     )
     episode_return = state.episode_return + jnp.where(fault, 0.0, nxt.reward)
     # A fresh random initial state is drawn every step and selected where an episode ends.

@@ -21,6 +21,15 @@ and the shaped reward is ``r_t + rbar_t`` (Eq. 7). Which params ``p`` a potentia
   annealed from ``--hurl-lambda0`` to 1 (``hurl_lambda``, ``heuristic_terms``); at lam = 1 it
   is the base algorithm exactly.
 
+* ``dpbrs`` -- a baseline of the paper's Sec. 5, DPBRS (Badnava et al.), reconstructed from
+  summaries of its paper (the paper itself was not available to us): the potential of a state
+  is its episode's return so far, normalised by the smallest and largest returns of the
+  episodes completed so far, ``phi = (G - G_min) / (G_max - G_min)`` (0 until two different
+  returns were seen). Its params are that running range, kept per seed in the train state and
+  updated as episodes end; the replay buffer keeps each row's ``G`` (``g_tm1``), and the next
+  state's is ``g_tm1 + r_t``. The potential is then a function of the return so far, not of
+  the observation: PBRS on the MDP whose state is augmented with G.
+
 Adding a method is one ``Potential`` plus a registry line.
 """
 
@@ -45,6 +54,9 @@ class Potential(NamedTuple):
   needs_prior: True if the frozen params come from another run (``--prior``).
   heuristic: True if phi is HuRL's heuristic h, mixed into reward and discount
     (``heuristic_terms``), instead of a PBRS potential.
+  episodic: True if phi is a function of the episode's return so far (params, g [B]) -> [B],
+    not of the observation (DPBRS, ``episodic_shaping``); the params are the running range of
+    completed episodes' returns (``returns_range_init``/``returns_range_update``).
   """
 
   name: str
@@ -53,12 +65,22 @@ class Potential(NamedTuple):
   phi: Any = None
   needs_prior: bool = False
   heuristic: bool = False
+  episodic: bool = False
 
 
 def zero_phi(params: Any, obs: chex.Array) -> chex.Array:
   """The Base potential: exactly zero."""
   del params
   return jnp.zeros(obs.shape[:-1], obs.dtype)
+
+
+def dpbrs_phi(returns_range: chex.Array, g: chex.Array) -> chex.Array:
+  """DPBRS's potential of returns so far ``g`` [B]: ``(g - G_min) / (G_max - G_min)`` with
+  ``returns_range = [G_min, G_max]``; 0 while G_max <= G_min (no or one distinct return)."""
+  chex.assert_shape(returns_range, (2,))
+  g_min, g_max = returns_range[0], returns_range[1]
+  width = g_max - g_min
+  return jnp.where(width > 0, (g - g_min) / jnp.where(width > 0, width, 1.0), 0.0)
 
 
 POTENTIALS: dict[str, Potential] = {
@@ -79,6 +101,13 @@ POTENTIALS: dict[str, Potential] = {
     uses_agent_value=False,
     needs_prior=True,
     heuristic=True,
+  ),
+  "dpbrs": Potential(
+    "dpbrs",
+    select=lambda agent, frozen: frozen,  # the train state's running range, not frozen
+    uses_agent_value=False,
+    phi=dpbrs_phi,
+    episodic=True,
   ),
 }
 
@@ -117,6 +146,40 @@ def shaping_reward(
   chex.assert_shape(both, (2 * batch,))
   phi_tm1, phi_t = both[:batch], both[batch:]
   return jax.lax.stop_gradient(discount_t * phi_t - phi_tm1)
+
+
+def episodic_shaping(
+  phi: Any,
+  params: Any,
+  g_tm1: chex.Array,
+  r_t: chex.Array,
+  discount_t: chex.Array,
+) -> chex.Array:
+  """Eq. (6) with a potential of the return so far: ``discount_t * phi(g_tm1 + r_t) -
+  phi(g_tm1)``; ``g_tm1`` is the episode's return before the step, so ``g_tm1 + r_t`` is the
+  next state's. Gradients are stopped.
+
+  Shapes: g_tm1, r_t, discount_t [B] -> [B].
+  """
+  chex.assert_rank([g_tm1, r_t, discount_t], 1)
+  chex.assert_equal_shape([g_tm1, r_t, discount_t])
+  return jax.lax.stop_gradient(discount_t * phi(params, g_tm1 + r_t) - phi(params, g_tm1))
+
+
+def returns_range_init() -> chex.Array:
+  """``[G_min, G_max]`` before any episode ended: an empty range (+inf, -inf)."""
+  return jnp.array([jnp.inf, -jnp.inf], jnp.float32)
+
+
+def returns_range_update(
+  returns_range: chex.Array, ended: chex.Array, episode_return: chex.Array
+) -> chex.Array:
+  """Widens ``[G_min, G_max]`` by ``episode_return`` if ``ended`` (a completed episode: a
+  time limit, not a physics fault, whose return is partial). Shapes: [2], [], [] -> [2]."""
+  chex.assert_shape(returns_range, (2,))
+  g_min = jnp.where(ended, jnp.minimum(returns_range[0], episode_return), returns_range[0])
+  g_max = jnp.where(ended, jnp.maximum(returns_range[1], episode_return), returns_range[1])
+  return jnp.stack([g_min, g_max]).astype(returns_range.dtype)
 
 
 _ARTANH_099 = math.atanh(0.99)

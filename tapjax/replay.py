@@ -12,6 +12,10 @@ Two layouts hold the same transitions and return bit-identical samples:
   At humanoid sizes that is 365 bytes per transition instead of 628.
 * ``ReplayState`` stores ``obs_tm1`` and ``obs_t`` per row; runs made before the compact layout
   existed hold it in their checkpoints (``TrainConfig.compact_replay=False``).
+
+Either layout keeps one more column, ``g_tm1`` (the episode's return before each row's step),
+only when asked (``returns=True``, for DPBRS's potential); otherwise the field is None and the
+state has exactly the leaves it had before the column existed, so older checkpoints restore.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ class ReplayState:
   obs_t: chex.Array  # [capacity, obs_dim]
   pos: chex.Array  # [] int32, next write index
   size: chex.Array  # [] int32, number of stored transitions
+  g_tm1: chex.Array | None = None  # [capacity] episode return before the step, or None
 
 
 @struct.dataclass
@@ -53,6 +58,7 @@ class CompactReplayState:
   overflow: chex.Array  # [] bool: a live side slot was overwritten (too many faults)
   pos: chex.Array  # [] int32, next write index
   size: chex.Array  # [] int32, number of stored transitions
+  g_tm1: chex.Array | None = None  # [capacity] episode return before the step, or None
 
 
 def side_slots(capacity: int, episode_length: int) -> int:
@@ -60,18 +66,28 @@ def side_slots(capacity: int, episode_length: int) -> int:
   return min(capacity + 1, capacity // episode_length + 2 + FAULT_SLACK)
 
 
-def bytes_per_transition(obs_dim: int, action_dim: int, compact: bool = True) -> int:
+def bytes_per_transition(
+  obs_dim: int, action_dim: int, compact: bool = True, returns: bool = False
+) -> int:
   """Bytes per stored transition (the compact layout's side ring not counted: it is per run)."""
+  extra = 4 if returns else 0  # float32 g_tm1
   if compact:  # float32 obs_tm1, a_tm1, r_t, discount_t; bool start; int32 link
-    return 4 * (obs_dim + action_dim + 2) + 1 + 4
-  return 4 * (2 * obs_dim + action_dim + 2)
+    return 4 * (obs_dim + action_dim + 2) + 1 + 4 + extra
+  return 4 * (2 * obs_dim + action_dim + 2) + extra
 
 
 def init(
-  capacity: int, obs_dim: int, action_dim: int, compact: bool = False, episode_length: int = 1000
+  capacity: int,
+  obs_dim: int,
+  action_dim: int,
+  compact: bool = False,
+  episode_length: int = 1000,
+  returns: bool = False,
 ) -> ReplayState | CompactReplayState:
+  """An empty buffer; ``returns`` adds the ``g_tm1`` column."""
   z = lambda *shape: jnp.zeros(shape, jnp.float32)  # noqa: E731
   zi = lambda *shape: jnp.zeros(shape, jnp.int32)  # noqa: E731
+  g_tm1 = z(capacity) if returns else None
   if compact:
     slots = side_slots(capacity, episode_length)
     return CompactReplayState(
@@ -88,6 +104,7 @@ def init(
       overflow=jnp.zeros((), bool),
       pos=zi(),
       size=zi(),
+      g_tm1=g_tm1,
     )
   return ReplayState(
     obs_tm1=z(capacity, obs_dim),
@@ -97,6 +114,7 @@ def init(
     obs_t=z(capacity, obs_dim),
     pos=zi(),
     size=zi(),
+    g_tm1=g_tm1,
   )
 
 
@@ -117,6 +135,7 @@ def _rows(state: ReplayState | CompactReplayState, idx: chex.Array) -> Transitio
     r_t=state.r_t[idx],
     discount_t=state.discount_t[idx],
     obs_t=obs_t,
+    g_tm1=None if state.g_tm1 is None else state.g_tm1[idx],
   )
 
 
@@ -147,14 +166,18 @@ class Staging:
   count: chex.Array  # [] int32, rows written
 
 
-def stage_init(k: int, obs_dim: int, action_dim: int) -> Staging:
+def stage_init(k: int, obs_dim: int, action_dim: int, returns: bool = False) -> Staging:
   z = lambda *shape: jnp.zeros(shape, jnp.float32)  # noqa: E731
-  data = Transition(z(k, obs_dim), z(k, action_dim), z(k), z(k), z(k, obs_dim))
+  g_tm1 = z(k) if returns else None
+  data = Transition(z(k, obs_dim), z(k, action_dim), z(k), z(k), z(k, obs_dim), g_tm1)
   return Staging(data=data, count=jnp.zeros((), jnp.int32))
 
 
 def stage_add(stage: Staging, transition: Transition, valid: chex.Array) -> Staging:
-  """Appends ``transition`` if ``valid`` (as ``add`` would write it)."""
+  """Appends ``transition`` if ``valid`` (as ``add`` would write it); its ``g_tm1`` is kept
+  only if the staging has that column."""
+  if stage.data.g_tm1 is None:
+    transition = transition._replace(g_tm1=None)
   k = stage.data.r_t.shape[0]
   i = jnp.where(valid, stage.count, k)  # an invalid row goes out of bounds: dropped
   data = jax.tree.map(lambda buf, x: buf.at[i].set(x, mode="drop"), stage.data, transition)
@@ -295,6 +318,7 @@ def commit(
     discount_t=put(state.discount_t, data.discount_t),
     pos=(state.pos + stage.count) % capacity,
     size=jnp.minimum(state.size + stage.count, capacity),
+    g_tm1=None if state.g_tm1 is None else put(state.g_tm1, data.g_tm1),
   )
   if isinstance(state, ReplayState):
     return ReplayState(obs_t=put(state.obs_t, data.obs_t), **common)
@@ -336,4 +360,5 @@ def add(
 ) -> ReplayState | CompactReplayState:
   """Writes one transition at ``pos`` if ``valid``; an invalid one leaves the buffer unchanged."""
   obs_dim, action_dim = state.obs_tm1.shape[1], state.a_tm1.shape[1]
-  return commit(state, stage_add(stage_init(1, obs_dim, action_dim), transition, valid))
+  stage = stage_init(1, obs_dim, action_dim, state.g_tm1 is not None)
+  return commit(state, stage_add(stage, transition, valid))

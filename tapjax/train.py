@@ -30,11 +30,12 @@ from tapjax.config import TrainConfig, resolve, validate
 from tapjax.envs import EnvState, make_env
 from tapjax.errors import Interrupted, TapjaxError
 from tapjax.evaluate import make_evaluate
-from tapjax.potentials import get_potential
+from tapjax.potentials import get_potential, returns_range_init, returns_range_update
 from tapjax.priors import POTENTIALS_DIR, Prior, load_prior, save_potential
 from tapjax.replay import CompactReplayState, ReplayState
 
 LOOP_METRICS = ("train_return", "nan_resets")
+RANGE_METRICS = ("returns_min", "returns_max")  # DPBRS: its range at the chunk's end
 
 
 def all_finite(tree: Any) -> chex.Array:
@@ -50,7 +51,8 @@ class TrainState:
   agent: Any  # agent state: params, targets, optimizer states
   replay: ReplayState | CompactReplayState
   env: EnvState
-  prior: Any  # frozen potential params (TAP-Same/Cross), or None
+  prior: Any  # frozen potential params (TAP-Same/Cross, HuRL), DPBRS's running range of
+  # completed episodes' returns [G_min, G_max] (updated as episodes end), or None
   key: chex.Array  # [2] uint32
   seed: chex.Array  # [] int32
   step: chex.Array  # [] int32, environment steps taken
@@ -84,7 +86,8 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
   agent = make_agent(config, networks, potential)
   evaluate = make_evaluate(env, agent.act, config.eval_episodes)
   k = config.chunk_steps
-  metric_names = agent.metric_names + LOOP_METRICS
+  episodic = potential.episodic  # DPBRS: the buffer keeps each row's return so far
+  metric_names = agent.metric_names + LOOP_METRICS + (RANGE_METRICS if episodic else ())
 
   def init(seed: chex.Array, prior_params: Any = None) -> TrainState:
     key = jax.random.PRNGKey(seed)
@@ -92,10 +95,15 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
     return TrainState(
       agent=agent.init(k_agent),
       replay=replay_lib.init(
-        config.capacity, env.obs_dim, env.action_dim, config.compact_replay, env.episode_length
+        config.capacity,
+        env.obs_dim,
+        env.action_dim,
+        config.compact_replay,
+        env.episode_length,
+        episodic,
       ),
       env=env.reset(k_env),
-      prior=prior_params,
+      prior=returns_range_init() if episodic else prior_params,
       key=key,
       seed=jnp.asarray(seed, jnp.int32),
       step=jnp.zeros((), jnp.int32),
@@ -116,7 +124,15 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
       step=ts.step + 1,
       nan_resets=ts.nan_resets + info.fault.astype(jnp.int32),
     )
+    if episodic:  # the update that follows already normalises with this episode's return
+      ts = ts.replace(prior=returns_range_update(ts.prior, info.truncated, info.episode_return))
     return ts, transition, info
+
+  def loop_metrics(ts: TrainState, infos) -> dict[str, chex.Array]:
+    metrics = dict(train_return=episode_stats(infos), nan_resets=ts.nan_resets)
+    if episodic:
+      metrics.update(returns_min=ts.prior[0], returns_max=ts.prior[1])
+    return metrics
 
   def episode_stats(infos):
     ended = jnp.sum(infos.truncated)
@@ -130,12 +146,12 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
       return (ts, replay_lib.stage_add(stage, transition, info.valid)), info
 
     buffer = ts.replay
-    stage = replay_lib.stage_init(k, env.obs_dim, env.action_dim)
+    stage = replay_lib.stage_init(k, env.obs_dim, env.action_dim, episodic)
     (ts, stage), infos = jax.lax.scan(body, (ts.replace(replay=None), stage), None, length=k)
     ts = ts.replace(replay=replay_lib.commit(buffer, stage))
     nan = jnp.full((), jnp.nan)
     metrics = {name: nan for name in metric_names}
-    metrics.update(train_return=episode_stats(infos), nan_resets=ts.nan_resets)
+    metrics.update(loop_metrics(ts, infos))
     metrics["finite"] = jnp.ones((), bool)  # no updates: nothing can diverge
     return ts, metrics
 
@@ -162,7 +178,7 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
       agent_state, m = agent.update(ts.agent, batch, potential_params, k_update, update_actor)
       return (ts.replace(agent=agent_state), stage), (m, info)
 
-    stage = replay_lib.stage_init(k, env.obs_dim, env.action_dim)
+    stage = replay_lib.stage_init(k, env.obs_dim, env.action_dim, episodic)
     carry = (ts.replace(replay=None), stage)
     (ts, stage), (metrics, infos) = jax.lax.scan(body, carry, jnp.arange(k))
     ts = ts.replace(replay=replay_lib.commit(buffer, stage))
@@ -175,7 +191,7 @@ def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
       else jnp.mean(v)
       for name, v in metrics.items()
     }
-    metrics.update(train_return=episode_stats(infos), nan_resets=ts.nan_resets)
+    metrics.update(loop_metrics(ts, infos))
     # Checked by the driver at the chunk boundary: a seed whose losses or params (targets and
     # optimizer states included) went non-finite must stop the run, not train on silently.
     losses = [v for name, v in metrics.items() if name in agent.metric_names]

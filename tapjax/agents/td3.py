@@ -24,6 +24,7 @@ from tapjax.agents.base import (
 from tapjax.envs import Transition
 from tapjax.potentials import (
   Potential,
+  episodic_shaping,
   heuristic_terms,
   hurl_lambda_of,
   potential_phi,
@@ -106,6 +107,8 @@ def make_td3(config, networks, potential: Potential) -> Agent:
       elif potential.heuristic:  # HuRL: extra reward and a smaller discount, not PBRS
         lam = hurl_lambda_of(config, state.updates)
         shaping_t, discount_t = heuristic_terms(phi, potential_params, batch.obs_t, discount_t, lam)
+      elif potential.episodic:  # DPBRS: a potential of the return so far
+        shaping_t = episodic_shaping(phi, potential_params, batch.g_tm1, batch.r_t, discount_t)
       else:
         shaping_t = shaping_reward(phi, potential_params, batch.obs_tm1, batch.obs_t, discount_t)
     y = td3_target(batch.r_t, discount_t, q_t, shaping_t)
