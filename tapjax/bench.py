@@ -7,13 +7,16 @@ Prints a table and writes ``benchmarks/<task>.json`` and ``benchmarks/<task>.md`
 * physics only: env steps/s of the MJX task with 10 envs (``--full``: also 1 env, and
   Playground's bare ``step`` beside tapjax's env, which also draws a fresh reset state every
   step);
-* update only: TD3 / D4PG updates/s, Base / TAP-Self, 10 seeds (``--full``: and 1), on a full
-  replay buffer;
+* update only: TD3 / D4PG updates/s, Base / TAP-Self, 10 seeds (``--full``: and 1), of the
+  trainer's own ``update_step`` (sampling, the bound shaping method, the agent's update) on a
+  full replay buffer; a method that needs a prior gets ``--prior RUN_DIR``'s or a random
+  initialisation of the same networks, and its row says which;
 * end to end: seed-steps/s of ``train_chunk`` (one env step + one critic update per seed, actor
   every ``policy_freq``), compile time and peak RSS, each in its own process so its RSS is its
   own, with the paper's 1e6-transition buffers;
-* the update's useful GFLOP/s (``update_flops``: the matmuls the algorithm needs) as a fraction
-  of the large-GEMM rate measured in the same run; XLA's own FLOP count is printed beside it.
+* the update's matmul GFLOP/s (``update_flops``: every ``dot_general`` in the jaxpr of that
+  same ``update_step``, so exactly the passes it runs) as a fraction of the large-GEMM rate
+  measured in the same run.
 
 Timings are medians of repeated calls after a warm-up call. Compile time is the ahead-of-time
 lowering and compilation of ``train_chunk`` (done before the buffers are allocated, as ``run``
@@ -26,6 +29,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import resource
 import subprocess
 import sys
@@ -40,50 +44,54 @@ from tapjax.config import TrainConfig, resolve
 # ----------------------------------------------------------------------------- FLOP counts
 
 
-def _mlp_macs(sizes: list[int]) -> int:
-  """Multiply-accumulates of one forward pass of an MLP with layer sizes ``sizes``, per row."""
-  return sum(a * b for a, b in zip(sizes[:-1], sizes[1:], strict=False))
+def jaxpr_matmul_flops(jaxpr: Any) -> float:
+  """Matmul FLOPs (2 per multiply-accumulate) of every ``dot_general`` in ``jaxpr`` and the
+  jaxprs inside it (jit, custom derivatives, a scan body times its length; of a ``cond``'s
+  branches the costliest). Elementwise work is left out."""
+  from jax.extend import core as jex_core
+
+  total = 0.0
+  for eqn in jaxpr.eqns:
+    if eqn.primitive.name == "dot_general":
+      (contract, _), _ = eqn.params["dimension_numbers"]
+      lhs = eqn.invars[0].aval.shape
+      out = eqn.outvars[0].aval.shape
+      total += 2.0 * math.prod(out) * math.prod(lhs[i] for i in contract)
+      continue
+    subs = [s.jaxpr if hasattr(s, "jaxpr") else s for s in jex_core.jaxprs_in_params(eqn.params)]
+    costs = [jaxpr_matmul_flops(s) for s in subs]
+    if not costs:
+      continue
+    if eqn.primitive.name == "cond":
+      total += max(costs)
+    else:
+      total += sum(costs) * eqn.params.get("length", 1)
+  return total
 
 
-def update_flops(config: TrainConfig, obs_dim: int, action_dim: int) -> float:
-  """Matmul FLOPs (2 per multiply-accumulate) of one critic update per seed, the actor update
-  amortised over ``policy_freq``. Backward passes count twice their forward (weight and input
-  gradients). Elementwise work (losses, Adam, the L2 projection) is left out.
+def update_flops(trainer: Any, prior_params: Any = None) -> float:
+  """Matmul FLOPs of one ``trainer.update_step`` per seed, counted in its jaxpr (so every
+  network pass the step really runs, shaping included, and nothing it does not): the actor
+  step amortised over ``policy_freq`` (the mean of a step with and without it)."""
+  import jax
 
-  TD3 critic step: target actor on s' (A), twin target critics (2C), twin critics forward and
-  backward (6C). Actor step: actor forward + backward (3A), Q1 forward and its input gradient
-  (2C). TAP-Self adds the target actor on s (A) and the target critics at (s', pi'(s')) and
-  (s, pi'(s)): 4C with ``tap_critic=min``, 2C with ``q1``. D4PG has one critic with
-  ``num_atoms`` outputs (C'), actor every update: A + C' + 3C' + 3A + 2C'; TAP-Self adds A + C'.
-  A frozen prior (TAP-Same/Cross) adds its actor and critics at s and s' (2A + 4C; D4PG
-  2A + 2C'); HuRL evaluates h at s' only: its value net V (HuRL-MC) or the prior's A + 2C.
-  DPBRS's potential is a scalar formula of the return so far: nothing is counted for it.
-  Counted with this run's widths.
-  """
-  config = resolve(config)
-  h = list(config.hidden)
-  a = _mlp_macs([obs_dim, *h, action_dim])
-  b = config.batch_size
-  v = _mlp_macs([obs_dim, *h, 1])  # HuRL-MC's value net
-  if config.algo == "d4pg":
-    c = _mlp_macs([obs_dim + action_dim, *h, config.num_atoms])
-    macs = a + c + 3 * c + (3 * a + 2 * c) / config.policy_freq
-    if config.shaping == "tap-self":
-      macs += a + c
-    elif config.shaping in ("tap-same", "tap-cross"):
-      macs += 2 * a + 2 * c  # the prior's actor and critic at s and s'
-    elif config.shaping == "hurl":  # h at s' only
-      macs += v if config.hurl_heuristic == "mc" else a + c
-  else:
-    c = _mlp_macs([obs_dim + action_dim, *h, 1])
-    macs = a + 2 * c + 6 * c + (3 * a + 2 * c) / config.policy_freq
-    if config.shaping == "tap-self":
-      macs += a + (2 if config.tap_critic == "q1" else 4) * c
-    elif config.shaping in ("tap-same", "tap-cross"):
-      macs += 2 * a + 4 * c  # the prior's actor and twins at s and s'
-    elif config.shaping == "hurl":  # h at s' only
-      macs += v if config.hurl_heuristic == "mc" else a + 2 * c
-  return 2.0 * b * macs
+  from tapjax import replay as replay_lib
+
+  config = trainer.config
+  one = None if prior_params is None else jax.tree.map(lambda x: x[0], prior_params)
+  ts = jax.eval_shape(trainer.init, np.int32(0), one)
+  columns = tuple(c.name for c in trainer.method.columns)
+  stage = replay_lib.stage_init(
+    config.chunk_steps, trainer.env.obs_dim, trainer.env.action_dim, columns
+  )
+  key = jax.ShapeDtypeStruct((2,), np.uint32)
+
+  def count(update_actor: bool) -> float:
+    step = lambda ts, buf, st, k1, k2: trainer.update_step(ts, buf, st, k1, k2, update_actor)  # noqa: E731
+    return jaxpr_matmul_flops(jax.make_jaxpr(step)(ts, ts.replay, stage, key, key).jaxpr)
+
+  d = config.policy_freq
+  return (count(True) + (d - 1) * count(False)) / d
 
 
 # ----------------------------------------------------------------------------- timing
@@ -146,94 +154,115 @@ def physics(
   return result
 
 
-def updates(config: TrainConfig, seeds: int, n: int = 20, reps: int = 3) -> dict[str, float]:
-  """Critic updates/s per seed-update, ``n`` per jitted call (actor every ``policy_freq``), on a
-  random full buffer of ``config.batch_size * 64`` transitions."""
+def bench_prior(config: TrainConfig, prior_dir: str | None) -> tuple[Any, str]:
+  """The prior a method that needs one is timed with: ``prior_dir``'s (as a run loads it), or
+  target networks of this config at a random initialisation (the same passes; HuRL then
+  uses them as its h). Returns (prior or None, what it is)."""
+  from tapjax import shaping
+  from tapjax.priors import random_prior
+
+  if not shaping.get(config.shaping).needs_prior:
+    return None, ""
+  if prior_dir is not None:
+    return shaping.load_prior(dataclasses.replace(config, prior=prior_dir)), f"prior {prior_dir}"
+  return random_prior(config), "prior: random init"
+
+
+def updates(
+  config: TrainConfig, seeds: int, n: int = 20, reps: int = 3, prior: Any = None
+) -> dict[str, float]:
+  """Updates/s per seed-update of the trainer's own ``update_step``, ``n`` per jitted call
+  (actor every ``policy_freq``), on a full buffer of ``config.batch_size * 64`` random rows
+  (extra columns uniform in [0, 100], the range of DMC returns)."""
   import jax
   import jax.numpy as jnp
 
   from tapjax import replay as replay_lib
-  from tapjax.agents import make_agent, make_agent_networks
-  from tapjax.envs import task_spec
-  from tapjax.potentials import get_potential
+  from tapjax.trainer import make_trainer
 
-  config = resolve(config)
-  spec = task_spec(config.task)
-  networks = make_agent_networks(config, spec.obs_dim, spec.action_dim)
-  potential = get_potential(config.shaping)
-  agent = make_agent(config, networks, potential)
   rows = config.batch_size * 64
+  config = dataclasses.replace(
+    resolve(config), seeds=seeds, steps=rows, buffer_size=rows, start_steps=0
+  )
+  if prior is not None and config.seeds != len(prior.prior_seeds):
+    raise ValueError("the prior must have one slice per benchmarked seed")
+  trainer = make_trainer(config, prior)
+  prior_params = None if prior is None else prior.params
+  o, a = trainer.env.obs_dim, trainer.env.action_dim
+  columns = tuple(c.name for c in trainer.method.columns)
 
-  def init(key):
-    k_agent, k_data = jax.random.split(key)
+  def init(seed, prior_params):
+    ts = trainer.init(seed, prior_params)
     # Random rows in the run's layout (compact: one long segment, obs_t = the next row's).
-    buf = replay_lib.init(
-      rows, spec.obs_dim, spec.action_dim, config.compact_replay, returns=potential.episodic
-    )
-    fill = jax.random.uniform(k_data, (rows, 2 * spec.obs_dim + spec.action_dim + 1))
-    o, a = spec.obs_dim, spec.action_dim
-    buf = buf.replace(
+    fill = jax.random.uniform(jax.random.PRNGKey(seed + 1000), (rows, 2 * o + a + 1 + len(columns)))
+    buf = ts.replay.replace(
       obs_tm1=fill[:, :o],
       a_tm1=fill[:, o : o + a] * 2 - 1,
       r_t=fill[:, o + a],
       discount_t=jnp.ones(rows),
       size=jnp.asarray(rows, jnp.int32),
+      extras={c: 100.0 * fill[:, 2 * o + a + 1 + j] for j, c in enumerate(columns)},
     )
-    if potential.episodic:  # DPBRS: returns so far in [0, 100], the range of DMC returns
-      buf = buf.replace(g_tm1=100.0 * fill[:, o + a])
     if config.compact_replay:
-      buf = buf.replace(tail=fill[0, o + a + 1 :])
+      buf = buf.replace(tail=fill[0, o + a + 1 : 2 * o + a + 1])
     else:
-      buf = buf.replace(obs_t=fill[:, o + a + 1 :])
-    return agent.init(k_agent), buf, key
+      buf = buf.replace(obs_t=fill[:, o + a + 1 : 2 * o + a + 1])
+    return ts.replace(replay=buf)
 
-  frozen = jnp.array([0.0, 100.0]) if potential.episodic else None  # DPBRS's [G_min, G_max]
+  stage = replay_lib.stage_init(1, o, a, columns)  # nothing staged: count 0
 
-  def run_updates(carry):
-    state, buf, key = carry
+  def run_updates(ts):
+    buffer = ts.replay
 
     def period(carry, _):
-      state, key = carry
+      ts, key = carry
       for j in range(config.policy_freq):
         key, k_sample, k_update = jax.random.split(key, 3)
-        batch = replay_lib.sample(buf, k_sample, config.batch_size)
         last = j == config.policy_freq - 1
-        state, _ = agent.update(state, batch, potential.select(state, frozen), k_update, last)
-      return (state, key), None
+        agent, _ = trainer.update_step(ts, buffer, stage, k_sample, k_update, last)
+        ts = ts.replace(agent=agent)
+      return (ts, key), None
 
-    (state, key), _ = jax.lax.scan(period, (state, key), None, length=n // config.policy_freq)
-    return state, buf, key
+    carry = (ts.replace(replay=None), ts.key)
+    (ts, key), _ = jax.lax.scan(period, carry, None, length=n // config.policy_freq)
+    return ts.replace(replay=buffer, key=key)
 
-  carry = jax.jit(jax.vmap(init))(jax.random.split(jax.random.PRNGKey(0), seeds))
+  seeds_arr = np.arange(seeds, dtype=np.int32)
+  states = jax.jit(jax.vmap(init))(seeds_arr, prior_params)
   f = jax.jit(jax.vmap(run_updates), donate_argnums=0)
-  box = [carry]
+  box = [states]
 
   def call():
     box[0] = jax.block_until_ready(f(box[0]))
 
   _, t = _median_time(call, reps)
   per_s = seeds * n / t
-  flops = update_flops(config, spec.obs_dim, spec.action_dim)
+  flops = update_flops(trainer, prior_params)
   return {"updates_per_s": per_s, "gflop_per_update": flops / 1e9, "gflops": per_s * flops / 1e9}
 
 
-def end_to_end(config: TrainConfig, chunks: int = 2) -> dict[str, Any]:
+def end_to_end(
+  config: TrainConfig, chunks: int = 2, prior_dir: str | None = None
+) -> dict[str, Any]:
   """``train_chunk`` throughput of ``config`` (start_steps 0: every step updates)."""
   import jax
 
-  from tapjax.train import compile_trainer, make_trainer, release_freed_memory
+  from tapjax.trainer import compile_trainer, make_trainer, release_freed_memory
 
   config = resolve(config)
-  compiled = compile_trainer(make_trainer(config))
+  prior, _ = bench_prior(config, prior_dir)
+  prior_params = None if prior is None else prior.params
+  compiled = compile_trainer(make_trainer(config, prior))
   seeds = np.arange(config.seeds, dtype=np.int32)
   # Compiled ahead of time, before the buffers exist, as ``tapjax.train.run`` does.
   t0 = time.perf_counter()
-  train_chunk = compiled.train_chunk.lower(jax.eval_shape(compiled.init, seeds)).compile()
+  abstract = jax.eval_shape(compiled.init, seeds, prior_params)
+  train_chunk = compiled.train_chunk.lower(abstract).compile()
   compile_s = time.perf_counter() - t0
   t0 = time.perf_counter()
-  init = compiled.init.lower(seeds).compile()
+  init = compiled.init.lower(seeds, prior_params).compile()
   release_freed_memory()
-  box = [jax.block_until_ready(init(seeds))]
+  box = [jax.block_until_ready(init(seeds, prior_params))]
   init_s = time.perf_counter() - t0
 
   def call():
@@ -254,9 +283,11 @@ def end_to_end(config: TrainConfig, chunks: int = 2) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- driver
 
 
-def _e2e_subprocess(config: TrainConfig, chunks: int) -> dict[str, Any]:
+def _e2e_subprocess(config: TrainConfig, chunks: int, prior_dir: str | None) -> dict[str, Any]:
   """Runs ``end_to_end`` in a fresh process, so compile time is cold and RSS is its own."""
   cmd = [sys.executable, "-m", "tapjax.bench", "--_e2e", config.to_json(), "--chunks", str(chunks)]
+  if prior_dir is not None:
+    cmd += ["--prior", prior_dir]
   proc = subprocess.run(cmd, capture_output=True, text=True)
   if proc.returncode:
     raise RuntimeError(f"end-to-end benchmark failed:\n{proc.stderr[-2000:]}")
@@ -282,12 +313,13 @@ def _table(result: dict[str, Any]) -> str:
       lines.append(f"| Playground step alone | {p['envs']} | {p['playground_step']:.0f} |")
   lines += [
     "",
-    "| update only | seeds | updates/s | GFLOP/update | useful GFLOP/s | of GEMM rate |",
+    "| update only | seeds | updates/s | GFLOP/update | matmul GFLOP/s | of GEMM rate |",
     "|---|---:|---:|---:|---:|---:|",
   ]
   for u in r["updates"]:
+    label = f"{u['algo']} {u['shaping']}" + (f" ({u['prior']})" if u.get("prior") else "")
     lines.append(
-      f"| {u['algo']} {u['shaping']} | {u['seeds']} | {u['updates_per_s']:.1f} | "
+      f"| {label} | {u['seeds']} | {u['updates_per_s']:.1f} | "
       f"{u['gflop_per_update']:.3f} | {u['gflops']:.1f} | {u['gflops'] / r['gemm_gflops']:.2f} |"
     )
   lines += [
@@ -305,6 +337,18 @@ def _table(result: dict[str, Any]) -> str:
     parts = ", ".join(f"{k} {v:.0f} s" for k, v in r["section_s"].items())
     lines += ["", f"Benchmark wall time {r['wall_s']:.0f} s ({parts})."]
   return "\n".join(lines) + "\n"
+
+
+def _validated(config: TrainConfig, args: argparse.Namespace) -> TrainConfig:
+  """``config`` resolved and checked as a run of it would be (for a method that needs a
+  prior, with ``--prior`` or the random one standing in for it)."""
+  from tapjax import shaping
+  from tapjax.config import validate
+
+  config = resolve(config)
+  needs = shaping.get(config.shaping).needs_prior
+  validate(dataclasses.replace(config, prior=(args.prior or "<random init>") if needs else None))
+  return config
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -334,6 +378,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
   parser.add_argument("--updates", type=int, default=20, help="updates per timed call")
   parser.add_argument("--physics-steps", type=int, default=200)
   parser.add_argument("--out", default="benchmarks")
+  parser.add_argument(
+    "--prior",
+    default=None,
+    help="RUN_DIR whose saved target networks shape the methods that need a prior (tap-same, "
+    "tap-cross, hurl); default: target networks at a random initialisation (the same passes)",
+  )
   parser.add_argument("--_e2e", default=None, help=argparse.SUPPRESS)
   args = parser.parse_args(argv)
   if args.seeds is None:
@@ -345,7 +395,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
   if args._e2e is not None:  # child process of _e2e_subprocess
     config = TrainConfig.from_dict(json.loads(args._e2e))
-    print(json.dumps(end_to_end(config, args.chunks)))
+    print(json.dumps(end_to_end(config, args.chunks, args.prior)))
     return {}
 
   import platform
@@ -353,7 +403,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
   import jax
 
   from tapjax import replay as replay_lib
-  from tapjax.config import validate
   from tapjax.envs import task_spec
 
   spec = task_spec(args.task)
@@ -391,9 +440,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
   for algo in args.algos:
     for shaping in args.shapings:
       for n in args.seeds:
-        config = dataclasses.replace(base, algo=algo, shaping=shaping)
-        u = updates(config, n, args.updates)
-        result["updates"].append({"algo": algo, "shaping": shaping, "seeds": n, **u})
+        config = _validated(dataclasses.replace(base, algo=algo, shaping=shaping, seeds=n), args)
+        prior, which = bench_prior(config, args.prior)
+        u = updates(config, n, args.updates, prior=prior)
+        row = {"algo": algo, "shaping": shaping, "seeds": n, **({"prior": which} if which else {})}
+        result["updates"].append({**row, **u})
         print(f"update {algo} {shaping}, {n} seeds: {u}", flush=True)
   lap("updates")
 
@@ -410,8 +461,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
       chunk_steps=args.chunk_steps,
       buffer_size=args.buffer_size,
     )
-    validate(config)
-    e = _e2e_subprocess(config, args.chunks)
+    config = _validated(config, args)
+    e = _e2e_subprocess(config, args.chunks, args.prior)
     result["end_to_end"].append(
       {"algo": algo, "shaping": shaping, "seeds": int(n), "buffer_size": args.buffer_size, **e}
     )

@@ -130,48 +130,34 @@ DEFAULT_POLICY_FREQ = {"td3": 2, "d4pg": 1}
 
 
 def resolve(config: TrainConfig) -> TrainConfig:
-  """Fills the fields whose default depends on the algorithm (``policy_freq=0``)."""
+  """Fills the fields whose default depends on the algorithm (``policy_freq=0``). Called once,
+  where a config enters (``run``, the CLI, ``bench``); ``make_trainer`` takes the result."""
   if config.policy_freq == 0 and config.algo in DEFAULT_POLICY_FREQ:
     return dataclasses.replace(config, policy_freq=DEFAULT_POLICY_FREQ[config.algo])
   return config
 
 
+def check_resolved(config: TrainConfig) -> None:
+  """Refuses a config that still holds a default to fill (``resolve`` was not called)."""
+  if config.policy_freq == 0:
+    raise TapjaxError(
+      "this config is not resolved (policy_freq=0 means the algo's default): pass "
+      "tapjax.config.resolve(config)"
+    )
+
+
 def validate(config: TrainConfig) -> None:
-  """Raises a one-line ``TapjaxError`` naming the bad field and what is valid."""
-  config = resolve(config)
+  """Raises a one-line ``TapjaxError`` naming the bad field and what is valid. The shaping
+  method's own flags are checked by its module (``tapjax.shaping.validate``)."""
+  from tapjax import shaping
   from tapjax.agents import ALGOS
   from tapjax.envs import task_spec
-  from tapjax.potentials import get_potential
 
   task_spec(config.task)
   if config.algo not in ALGOS:
     raise TapjaxError(f"unknown algo {config.algo!r}; valid: {', '.join(ALGOS)}")
-  potential = get_potential(config.shaping)
-  if potential.needs_prior and not config.prior:
-    raise TapjaxError(
-      f"--shaping {config.shaping} needs --prior RUN_DIR (a run whose saved target networks "
-      "are the potential)"
-    )
-  if config.prior and not potential.needs_prior:
-    raise TapjaxError(
-      f"--prior is only used by --shaping tap-same, tap-cross or hurl, not {config.shaping!r}"
-    )
-  if not 0.0 <= config.hurl_lambda0 <= 1.0:
-    raise TapjaxError(f"--hurl-lambda0 must be in [0, 1], got {config.hurl_lambda0}")
-  if not config.hurl_ls_rate > 0.0:
-    raise TapjaxError(f"--hurl-ls-rate must be > 0, got {config.hurl_ls_rate}")
-  if config.hurl_heuristic not in ("mc", "critic"):
-    raise TapjaxError(f"--hurl-heuristic must be 'mc' or 'critic', got {config.hurl_heuristic!r}")
-  if potential.heuristic and config.n_step != 1:
-    raise TapjaxError(
-      f"--shaping {config.shaping} supports --n-step 1 only (HuRL's discount changes every "
-      f"step), got {config.n_step}"
-    )
-  if potential.episodic and config.n_step != 1:
-    raise TapjaxError(
-      f"--shaping {config.shaping} supports --n-step 1 only (its potential needs the return "
-      f"so far at the window's end, which the buffer does not keep), got {config.n_step}"
-    )
+  check_resolved(config)
+  shaping.validate(config)
   if config.prior_seed < -1:
     raise TapjaxError(f"--prior-seed must be -1 or a seed index >= 0, got {config.prior_seed}")
   positive = (
@@ -185,8 +171,6 @@ def validate(config: TrainConfig) -> None:
     "buffer_size",
     "policy_freq",
     "keep_checkpoints",
-    "hurl_mc_episodes",
-    "hurl_mc_fit_steps",
   )
   for name in positive:
     value = getattr(config, name)

@@ -89,10 +89,11 @@ class Transition(NamedTuple):
   obs_tm1: chex.Array  # [obs_dim]
   a_tm1: chex.Array  # [action_dim]
   r_t: chex.Array  # []
-  discount_t: chex.Array  # [] 1 unless obs_t is a true terminal (DMC has none); not gamma
+  discount_t: chex.Array  # [] stored rows: d, 0 only if obs_t is a true terminal (DMC has
+  # none), else 1; sampled batches: the bootstrap discount gamma^k d (replay.sample_n_staged)
   obs_t: chex.Array  # [obs_dim] the true next observation, also at a time limit
-  g_tm1: chex.Array | None = None  # [] the episode's return before this step (DPBRS); None
-  # where it is not kept (a replay buffer stores it only for --shaping dpbrs)
+  extras: dict[str, chex.Array] = {}  # noqa: RUF012  columns a shaping method asked for
+  # (``tapjax.shaping.Column``, e.g. DPBRS's return so far), {} for the others; never mutated
 
 
 @struct.dataclass
@@ -149,7 +150,6 @@ def make_env(task: str, episode_length: int = 1000) -> Env:
       r_t=nxt.reward.astype(jnp.float32),
       discount_t=jnp.ones((), jnp.float32),
       obs_t=nxt.obs,
-      g_tm1=state.episode_return,
     )
     episode_return = state.episode_return + jnp.where(fault, 0.0, nxt.reward)
     # A fresh random initial state is drawn every step and selected where an episode ends.

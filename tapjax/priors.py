@@ -15,6 +15,7 @@ seed k for every target seed.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -59,7 +60,7 @@ def seed_map(num_seeds: int, num_prior_seeds: int, prior_seed: int) -> tuple[int
   return tuple((i + 1) % num_prior_seeds for i in range(num_seeds))
 
 
-def _prior_config(config: TrainConfig) -> tuple[Path, TrainConfig]:
+def prior_config(config: TrainConfig) -> tuple[Path, TrainConfig]:
   run_dir = Path(config.prior)
   path = run_dir / "config.json"
   if not path.exists():
@@ -73,7 +74,9 @@ def _prior_config(config: TrainConfig) -> tuple[Path, TrainConfig]:
 
 def check_compatible(config: TrainConfig, prior: TrainConfig) -> None:
   """Refuses a prior whose task differs in observation/action size (the paper's stated
-  limitation), and a TAP-Same prior from another task or a TAP-Cross one from the same task."""
+  limitation), then whatever the shaping method itself refuses (TAP-Same: another task;
+  TAP-Cross: the same task)."""
+  from tapjax import shaping
   from tapjax.envs import task_spec
 
   want, have = task_spec(config.task), task_spec(prior.task)
@@ -83,32 +86,23 @@ def check_compatible(config: TrainConfig, prior: TrainConfig) -> None:
       f"{have.action_dim}) but {config.task} has obs {want.obs_dim}, action {want.action_dim}; "
       "a prior needs equal observation and action sizes"
     )
-  if config.shaping == "tap-same" and prior.task != config.task:
-    raise TapjaxError(
-      f"--shaping tap-same needs a prior on the same task, but --prior {config.prior} is a "
-      f"{prior.task} run and this run is {config.task}; use --shaping tap-cross"
-    )
-  if config.shaping == "tap-cross" and prior.task == config.task:
-    raise TapjaxError(
-      f"--shaping tap-cross needs a prior from another task, but --prior {config.prior} is "
-      f"also a {config.task} run; use --shaping tap-same"
-    )
+  shaping.get(config.shaping).check_prior(config, prior)
 
 
-def _prior_agent(prior: TrainConfig):
+def prior_agent(prior: TrainConfig):
+  """The agent (networks and value function) of the run whose config is ``prior``."""
   from tapjax.agents import make_agent, make_agent_networks
   from tapjax.envs import task_spec
-  from tapjax.potentials import get_potential
 
   spec = task_spec(prior.task)
   networks = make_agent_networks(prior, spec.obs_dim, spec.action_dim)
-  return make_agent(prior, networks, get_potential("base"))
+  return make_agent(prior, networks)
 
 
-def _restore_targets(run_dir: Path, prior: TrainConfig, step: int) -> tuple[Any, int]:
+def restore_targets(run_dir: Path, prior: TrainConfig, step: int) -> tuple[Any, int]:
   """Target params [prior seeds, ...] at ``step`` (0: the latest), from ``potentials/`` or,
   for runs without potential saves, from the full checkpoints."""
-  agent = _prior_agent(prior)
+  agent = prior_agent(prior)
   keys = jax.random.split(jax.random.PRNGKey(0), prior.seeds)
   targets_like = jax.eval_shape(jax.vmap(agent.init), keys).target_params
   pot_dir, ckpt_dir = run_dir / POTENTIALS_DIR, run_dir / "checkpoints"
@@ -137,14 +131,14 @@ def _restore_targets(run_dir: Path, prior: TrainConfig, step: int) -> tuple[Any,
 def load_targets(run_dir: str | Path, step: int = 0) -> tuple[TrainConfig, Any, int]:
   """A run's config, its saved target networks [seeds, ...] at ``step`` (0: latest), and the
   step; for notebooks and analysis. ``value_function(config)`` evaluates them."""
-  run_dir, prior = _prior_config(TrainConfig(prior=str(run_dir)))
-  targets, step = _restore_targets(run_dir, prior, step)
+  run_dir, prior = prior_config(TrainConfig(prior=str(run_dir)))
+  targets, step = restore_targets(run_dir, prior, step)
   return prior, targets, step
 
 
 def value_function(config: TrainConfig) -> Any:
   """(TargetParams, obs [B, obs_dim]) -> V(obs) [B] with the networks of ``config``'s run."""
-  return _prior_agent(config).value
+  return prior_agent(config).value
 
 
 def snapshot_steps(run_dir: Path, max_step: int = 0) -> list[int]:
@@ -155,33 +149,25 @@ def snapshot_steps(run_dir: Path, max_step: int = 0) -> list[int]:
 
 
 def load_prior(config: TrainConfig) -> Prior:
-  """Restores the frozen prior named by ``config.prior`` for each of ``config.seeds`` seeds.
-  Every check runs before anything is compiled. For ``--shaping hurl`` with
-  ``--hurl-heuristic mc`` the prior's snapshots up to ``--prior-step`` are rolled out on the
-  target task and a value network is fit to their returns (``tapjax.heuristics``); its params
-  are the frozen pytree."""
-  run_dir, prior = _prior_config(config)
+  """Restores the frozen prior named by ``config.prior`` for each of ``config.seeds`` seeds:
+  the prior run's target networks at ``--prior-step``, evaluated with its own value function.
+  Every check runs before anything is compiled. (HuRL-MC fits its heuristic on top of this
+  module: ``tapjax.shaping.hurl.load_prior``.)"""
+  run_dir, prior = prior_config(config)
   check_compatible(config, prior)
   prior_seeds = seed_map(config.seeds, prior.seeds, config.prior_seed)
-  if config.shaping == "hurl" and config.hurl_heuristic == "mc":
-    return _fit_heuristic(config, run_dir, prior, prior_seeds)
-  targets, step = _restore_targets(run_dir, prior, config.prior_step)
+  targets, step = restore_targets(run_dir, prior, config.prior_step)
   index = np.asarray(prior_seeds)
   params = jax.tree.map(lambda x: np.asarray(x)[index], targets)
   return Prior(prior, step, value_function(prior), params, prior_seeds)
 
 
-def _fit_heuristic(config, run_dir: Path, prior: TrainConfig, prior_seeds) -> Prior:
-  from tapjax.envs import make_env
-  from tapjax.heuristics import fit_mc_heuristic
-
-  steps = snapshot_steps(run_dir, config.prior_step)
-  if not steps:
-    _restore_targets(run_dir, prior, config.prior_step)  # raises, listing the saved steps
-  actors = [_restore_targets(run_dir, prior, s)[0].actor for s in steps]
-  index = np.asarray(prior_seeds)
-  # [target seeds, snapshots, ...]: target seed i rolls out every stage of its prior seed.
-  snapshots = jax.tree.map(lambda *xs: np.stack([np.asarray(x)[index] for x in xs], 1), *actors)
-  env = make_env(config.task, config.episode_length)
-  h, params, loss = fit_mc_heuristic(config, env, _prior_agent(prior).act, snapshots)
-  return Prior(prior, steps[-1], h, params, tuple(prior_seeds), loss)
+def random_prior(config: TrainConfig, key: int = 0) -> Prior:
+  """A stand-in prior for ``config``'s task: target networks of ``config``'s widths and algo
+  at a fresh random initialisation, one per seed (for benchmarks: the same passes as a
+  trained prior; its potential means nothing)."""
+  prior = dataclasses.replace(config, shaping="base", prior=None)
+  agent = prior_agent(prior)
+  keys = jax.random.split(jax.random.PRNGKey(key), config.seeds)
+  params = jax.vmap(agent.init)(keys).target_params
+  return Prior(prior, 0, agent.value, params, tuple(range(config.seeds)))

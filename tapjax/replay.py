@@ -13,9 +13,17 @@ Two layouts hold the same transitions and return bit-identical samples:
 * ``ReplayState`` stores ``obs_tm1`` and ``obs_t`` per row; runs made before the compact layout
   existed hold it in their checkpoints (``TrainConfig.compact_replay=False``).
 
-Either layout keeps one more column, ``g_tm1`` (the episode's return before each row's step),
-only when asked (``returns=True``, for DPBRS's potential); otherwise the field is None and the
-state has exactly the leaves it had before the column existed, so older checkpoints restore.
+Both layouts stay: checkpoints of runs made before the compact layout hold the two-array one
+(and resume with it), and the tests use it as the oracle of the compact one.
+
+Either layout keeps the extra columns a shaping method declares (``tapjax.shaping.Column``,
+float32 scalars per row, e.g. DPBRS's return so far ``g_tm1``) in ``extras``, a dict by name;
+for the other methods it is empty, and the state has exactly the leaves it had before such
+columns existed.
+
+Discounts: rows store d (0 at a true terminal, else 1); a sampled batch's ``discount_t`` is
+the bootstrap discount gamma^k d, gamma included as in rlax (``sample_n_staged``), which the
+agents and shaping methods use as it is.
 """
 
 from __future__ import annotations
@@ -40,7 +48,7 @@ class ReplayState:
   obs_t: chex.Array  # [capacity, obs_dim]
   pos: chex.Array  # [] int32, next write index
   size: chex.Array  # [] int32, number of stored transitions
-  g_tm1: chex.Array | None = None  # [capacity] episode return before the step, or None
+  extras: dict[str, chex.Array]  # {name: [capacity]} columns a shaping method asked for
 
 
 @struct.dataclass
@@ -58,7 +66,7 @@ class CompactReplayState:
   overflow: chex.Array  # [] bool: a live side slot was overwritten (too many faults)
   pos: chex.Array  # [] int32, next write index
   size: chex.Array  # [] int32, number of stored transitions
-  g_tm1: chex.Array | None = None  # [capacity] episode return before the step, or None
+  extras: dict[str, chex.Array]  # {name: [capacity]} columns a shaping method asked for
 
 
 def side_slots(capacity: int, episode_length: int) -> int:
@@ -67,10 +75,10 @@ def side_slots(capacity: int, episode_length: int) -> int:
 
 
 def bytes_per_transition(
-  obs_dim: int, action_dim: int, compact: bool = True, returns: bool = False
+  obs_dim: int, action_dim: int, compact: bool = True, columns: int = 0
 ) -> int:
   """Bytes per stored transition (the compact layout's side ring not counted: it is per run)."""
-  extra = 4 if returns else 0  # float32 g_tm1
+  extra = 4 * columns  # float32 extra columns
   if compact:  # float32 obs_tm1, a_tm1, r_t, discount_t; bool start; int32 link
     return 4 * (obs_dim + action_dim + 2) + 1 + 4 + extra
   return 4 * (2 * obs_dim + action_dim + 2) + extra
@@ -82,12 +90,12 @@ def init(
   action_dim: int,
   compact: bool = False,
   episode_length: int = 1000,
-  returns: bool = False,
+  columns: tuple[str, ...] = (),
 ) -> ReplayState | CompactReplayState:
-  """An empty buffer; ``returns`` adds the ``g_tm1`` column."""
+  """An empty buffer, with one float32 column per name in ``columns``."""
   z = lambda *shape: jnp.zeros(shape, jnp.float32)  # noqa: E731
   zi = lambda *shape: jnp.zeros(shape, jnp.int32)  # noqa: E731
-  g_tm1 = z(capacity) if returns else None
+  extras = {name: z(capacity) for name in columns}
   if compact:
     slots = side_slots(capacity, episode_length)
     return CompactReplayState(
@@ -104,7 +112,7 @@ def init(
       overflow=jnp.zeros((), bool),
       pos=zi(),
       size=zi(),
-      g_tm1=g_tm1,
+      extras=extras,
     )
   return ReplayState(
     obs_tm1=z(capacity, obs_dim),
@@ -114,7 +122,7 @@ def init(
     obs_t=z(capacity, obs_dim),
     pos=zi(),
     size=zi(),
-    g_tm1=g_tm1,
+    extras=extras,
   )
 
 
@@ -135,7 +143,7 @@ def _rows(state: ReplayState | CompactReplayState, idx: chex.Array) -> Transitio
     r_t=state.r_t[idx],
     discount_t=state.discount_t[idx],
     obs_t=obs_t,
-    g_tm1=None if state.g_tm1 is None else state.g_tm1[idx],
+    extras={name: col[idx] for name, col in state.extras.items()},
   )
 
 
@@ -166,18 +174,17 @@ class Staging:
   count: chex.Array  # [] int32, rows written
 
 
-def stage_init(k: int, obs_dim: int, action_dim: int, returns: bool = False) -> Staging:
+def stage_init(k: int, obs_dim: int, action_dim: int, columns: tuple[str, ...] = ()) -> Staging:
   z = lambda *shape: jnp.zeros(shape, jnp.float32)  # noqa: E731
-  g_tm1 = z(k) if returns else None
-  data = Transition(z(k, obs_dim), z(k, action_dim), z(k), z(k), z(k, obs_dim), g_tm1)
+  extras = {name: z(k) for name in columns}
+  data = Transition(z(k, obs_dim), z(k, action_dim), z(k), z(k), z(k, obs_dim), extras)
   return Staging(data=data, count=jnp.zeros((), jnp.int32))
 
 
 def stage_add(stage: Staging, transition: Transition, valid: chex.Array) -> Staging:
-  """Appends ``transition`` if ``valid`` (as ``add`` would write it); its ``g_tm1`` is kept
-  only if the staging has that column."""
-  if stage.data.g_tm1 is None:
-    transition = transition._replace(g_tm1=None)
+  """Appends ``transition`` if ``valid`` (as ``add`` would write it); of its ``extras``, the
+  columns the staging has are kept."""
+  transition = transition._replace(extras={n: transition.extras[n] for n in stage.data.extras})
   k = stage.data.r_t.shape[0]
   i = jnp.where(valid, stage.count, k)  # an invalid row goes out of bounds: dropped
   data = jax.tree.map(lambda buf, x: buf.at[i].set(x, mode="drop"), stage.data, transition)
@@ -241,9 +248,9 @@ def n_step_window(
 
   ``included`` marks the window's rows (a prefix: k of the n rows). Returns
   ``G = sum_{j<k} gamma^j r_j``, ``discount = gamma^(k-1) d_(k-1)`` and ``k``, so that
-  ``gamma * discount`` is the bootstrap discount gamma^k d (0 after a true terminal): the same
-  convention as a 1-step row's ``discount_t`` (k = 1: d itself), so agents multiply by gamma
-  whatever n is. Rows after a terminal are excluded by the caller, so d_j = 1 for j < k-1.
+  ``gamma * discount`` is the bootstrap discount gamma^k d (0 after a true terminal), which
+  ``sample_n_staged`` returns (k = 1: gamma d, as a 1-step row). Rows after a terminal are
+  excluded by the caller, so d_j = 1 for j < k-1.
   With PBRS the shaping terms of the window telescope: the n-step return of the shaped
   rewards is G + gamma^k d Phi(s_k) - Phi(s_0), which is what the agents compute from the
   window's first and bootstrap observations.
@@ -268,13 +275,17 @@ def sample_n_staged(
   n: int,
   gamma: float,
 ) -> Transition:
-  """``sample_staged`` with n-step returns: the sampled row's obs_tm1 and a_tm1, the window's
-  return as ``r_t``, ``discount_t`` as ``n_step_window`` gives it, and the observation the
-  window bootstraps from as ``obs_t``. The same key draws the same rows as ``sample_staged``;
-  ``n = 1`` gives its sample exactly. Needs n <= capacity."""
+  """The batch an update trains on: ``sample_staged`` with n-step returns, i.e. the sampled
+  row's obs_tm1 and a_tm1, the window's return as ``r_t``, the bootstrap discount gamma^k d as
+  ``discount_t`` (``n_step_window``; gamma included) and the observation the window
+  bootstraps from as ``obs_t``; extra columns are the first row's. The same key draws the same
+  rows as ``sample_staged``; ``n = 1`` gives its rows with ``discount_t`` = gamma d. Needs
+  n <= capacity."""
   if n == 1:
-    return sample_staged(state, stage, key, batch_size)
-  return _n_step_rows(state, stage, _draw_staged(state, stage, key, batch_size), n, gamma)
+    batch = sample_staged(state, stage, key, batch_size)
+  else:
+    batch = _n_step_rows(state, stage, _draw_staged(state, stage, key, batch_size), n, gamma)
+  return batch._replace(discount_t=gamma * batch.discount_t)
 
 
 def _n_step_rows(
@@ -294,7 +305,13 @@ def _n_step_rows(
     stack([r.r_t for r in rows]), stack([r.discount_t for r in rows]), stack(included), gamma
   )
   obs_t = jnp.stack([r.obs_t for r in rows])[k - 1, jnp.arange(idx.shape[0])]
-  return Transition(rows[0].obs_tm1, rows[0].a_tm1, g, discount, obs_t)
+  return Transition(rows[0].obs_tm1, rows[0].a_tm1, g, discount, obs_t, rows[0].extras)
+
+
+def overflowed(state: ReplayState | CompactReplayState) -> chex.Array:
+  """bool (per seed for a vmapped state): a compact buffer lost an episode boundary (more than
+  ``FAULT_SLACK`` physics faults within its window); never for the two-array layout."""
+  return getattr(state, "overflow", jnp.zeros((), bool))
 
 
 def commit(
@@ -318,7 +335,7 @@ def commit(
     discount_t=put(state.discount_t, data.discount_t),
     pos=(state.pos + stage.count) % capacity,
     size=jnp.minimum(state.size + stage.count, capacity),
-    g_tm1=None if state.g_tm1 is None else put(state.g_tm1, data.g_tm1),
+    extras={name: put(col, data.extras[name]) for name, col in state.extras.items()},
   )
   if isinstance(state, ReplayState):
     return ReplayState(obs_t=put(state.obs_t, data.obs_t), **common)
@@ -360,5 +377,5 @@ def add(
 ) -> ReplayState | CompactReplayState:
   """Writes one transition at ``pos`` if ``valid``; an invalid one leaves the buffer unchanged."""
   obs_dim, action_dim = state.obs_tm1.shape[1], state.a_tm1.shape[1]
-  stage = stage_init(1, obs_dim, action_dim, state.g_tm1 is not None)
+  stage = stage_init(1, obs_dim, action_dim, tuple(state.extras))
   return commit(state, stage_add(stage, transition, valid))

@@ -1,14 +1,13 @@
-"""The jitted training loop: K environment steps plus updates per call, seeds on a vmap axis.
+"""The training driver: ``run`` trains a config's seeds in one process and writes its run
+directory (config, CSVs, checkpoints, potentials, plot, summary), with signals and resume.
 
-``make_trainer`` returns pure functions of one seed's ``TrainState``; ``run`` drives them from
-Python (evaluation, logging, checkpoints, plots). Seed i's computation never reads another
-seed's state, so seed i inside an N-seed run matches seed i trained alone.
+The pure functions it drives (``make_trainer``, ``compile_trainer``, ``advance``, ...) live in
+``tapjax.trainer`` and are re-exported here.
 """
 
 from __future__ import annotations
 
 import csv
-import ctypes
 import json
 import os
 import shutil
@@ -18,262 +17,39 @@ import time
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import chex
 import jax
-import jax.numpy as jnp
 import numpy as np
-from flax import struct
 
 from tapjax import replay as replay_lib
-from tapjax.agents import make_agent, make_agent_networks
+from tapjax import shaping
 from tapjax.config import TrainConfig, resolve, validate
-from tapjax.envs import EnvState, make_env
 from tapjax.errors import Interrupted, TapjaxError
-from tapjax.evaluate import make_evaluate
-from tapjax.potentials import get_potential, returns_range_init, returns_range_update
-from tapjax.priors import POTENTIALS_DIR, Prior, load_prior, save_potential
-from tapjax.replay import CompactReplayState, ReplayState
+from tapjax.priors import POTENTIALS_DIR, save_potential
+from tapjax.trainer import (
+  CompiledTrainer,
+  Trainer,
+  TrainState,
+  advance,
+  all_finite,
+  compile_trainer,
+  make_trainer,
+  precompile,
+  release_freed_memory,
+)
 
-LOOP_METRICS = ("train_return", "nan_resets")
-RANGE_METRICS = ("returns_min", "returns_max")  # DPBRS: its range at the chunk's end
-
-
-def all_finite(tree: Any) -> chex.Array:
-  """True if every floating-point leaf of ``tree`` is finite (no NaN or inf)."""
-  leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
-  return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
-
-
-@struct.dataclass
-class TrainState:
-  """Everything one seed's training needs. Arrays only; vmapped runs add a leading seed axis."""
-
-  agent: Any  # agent state: params, targets, optimizer states
-  replay: ReplayState | CompactReplayState
-  env: EnvState
-  prior: Any  # frozen potential params (TAP-Same/Cross, HuRL), DPBRS's running range of
-  # completed episodes' returns [G_min, G_max] (updated as episodes end), or None
-  key: chex.Array  # [2] uint32
-  seed: chex.Array  # [] int32
-  step: chex.Array  # [] int32, environment steps taken
-  nan_resets: chex.Array  # [] int32, physics faults so far
-
-
-class Trainer(NamedTuple):
-  init: Any  # (seed) -> TrainState
-  collect_chunk: Any  # (TrainState) -> (TrainState, metrics): random actions, no updates
-  train_chunk: Any  # (TrainState) -> (TrainState, metrics)
-  evaluate: Any  # (TrainState) -> returns [episodes]
-  env: Any
-  agent: Any
-  networks: Any
-
-
-def make_trainer(config: TrainConfig, prior: Prior | None = None) -> Trainer:
-  """Pure per-seed training functions for ``config`` (static: shapes, K, algo, shaping).
-
-  ``prior`` (TAP-Same/Cross, from ``tapjax.priors.load_prior``) supplies the frozen potential's
-  function; its params enter through ``init(seed, prior_params)``, one slice per seed.
-  """
-  config = resolve(config)
-  env = make_env(config.task, config.episode_length)
-  networks = make_agent_networks(config, env.obs_dim, env.action_dim)
-  potential = get_potential(config.shaping)
-  if potential.needs_prior:
-    if prior is None:
-      raise TapjaxError(f"--shaping {config.shaping} needs a prior (tapjax.priors.load_prior)")
-    potential = potential._replace(phi=prior.phi)
-  agent = make_agent(config, networks, potential)
-  evaluate = make_evaluate(env, agent.act, config.eval_episodes)
-  k = config.chunk_steps
-  episodic = potential.episodic  # DPBRS: the buffer keeps each row's return so far
-  metric_names = agent.metric_names + LOOP_METRICS + (RANGE_METRICS if episodic else ())
-
-  def init(seed: chex.Array, prior_params: Any = None) -> TrainState:
-    key = jax.random.PRNGKey(seed)
-    key, k_agent, k_env = jax.random.split(key, 3)
-    return TrainState(
-      agent=agent.init(k_agent),
-      replay=replay_lib.init(
-        config.capacity,
-        env.obs_dim,
-        env.action_dim,
-        config.compact_replay,
-        env.episode_length,
-        episodic,
-      ),
-      env=env.reset(k_env),
-      prior=returns_range_init() if episodic else prior_params,
-      key=key,
-      seed=jnp.asarray(seed, jnp.int32),
-      step=jnp.zeros((), jnp.int32),
-      nan_resets=jnp.zeros((), jnp.int32),
-    )
-
-  def env_step(ts: TrainState, key: chex.Array, random_actions: bool):
-    """One environment step; returns the transition for the caller to store."""
-    if random_actions:
-      action = jax.random.uniform(key, (env.action_dim,), minval=-1.0, maxval=1.0)
-    else:
-      action = agent.act(ts.agent.actor_params, ts.env.pipeline.obs)
-      noise = config.expl_noise * jax.random.normal(key, action.shape)
-      action = jnp.clip(action + noise, -1.0, 1.0)
-    env_state, transition, info = env.step(ts.env, action)
-    ts = ts.replace(
-      env=env_state,
-      step=ts.step + 1,
-      nan_resets=ts.nan_resets + info.fault.astype(jnp.int32),
-    )
-    if episodic:  # the update that follows already normalises with this episode's return
-      ts = ts.replace(prior=returns_range_update(ts.prior, info.truncated, info.episode_return))
-    return ts, transition, info
-
-  def loop_metrics(ts: TrainState, infos) -> dict[str, chex.Array]:
-    metrics = dict(train_return=episode_stats(infos), nan_resets=ts.nan_resets)
-    if episodic:
-      metrics.update(returns_min=ts.prior[0], returns_max=ts.prior[1])
-    return metrics
-
-  def episode_stats(infos):
-    ended = jnp.sum(infos.truncated)
-    return jnp.where(ended > 0, jnp.sum(infos.episode_return) / jnp.maximum(ended, 1), jnp.nan)
-
-  def collect_chunk(ts: TrainState):
-    def body(carry, _):
-      ts, stage = carry
-      key, k_act = jax.random.split(ts.key)
-      ts, transition, info = env_step(ts.replace(key=key), k_act, random_actions=True)
-      return (ts, replay_lib.stage_add(stage, transition, info.valid)), info
-
-    buffer = ts.replay
-    stage = replay_lib.stage_init(k, env.obs_dim, env.action_dim, episodic)
-    (ts, stage), infos = jax.lax.scan(body, (ts.replace(replay=None), stage), None, length=k)
-    ts = ts.replace(replay=replay_lib.commit(buffer, stage))
-    nan = jnp.full((), jnp.nan)
-    metrics = {name: nan for name in metric_names}
-    metrics.update(loop_metrics(ts, infos))
-    metrics["finite"] = jnp.ones((), bool)  # no updates: nothing can diverge
-    return ts, metrics
-
-  def train_chunk(ts: TrainState):
-    # The replay buffer stays out of the scan carry (read-only); the chunk's transitions go to
-    # a staging array that sampling also reads, committed once at the end (see replay.py).
-    buffer = ts.replay
-    d = config.policy_freq
-
-    def body(carry, i):
-      # One env step and one critic update; on every d-th step (TD3's d = 2) the update also
-      # steps the actor and the targets. ``i`` is the scan index, not a per-seed value, so
-      # under vmap the actor step stays a real branch (``lax.cond``), run only when due: the
-      # scan body holds one physics step and one update, which keeps compile time down.
-      ts, stage = carry
-      key, k_act, k_sample, k_update = jax.random.split(ts.key, 4)
-      ts, transition, info = env_step(ts.replace(key=key), k_act, random_actions=False)
-      stage = replay_lib.stage_add(stage, transition, info.valid)
-      batch = replay_lib.sample_n_staged(
-        buffer, stage, k_sample, config.batch_size, config.n_step, config.gamma
-      )
-      potential_params = potential.select(ts.agent, ts.prior)
-      update_actor = True if d == 1 else i % d == d - 1
-      agent_state, m = agent.update(ts.agent, batch, potential_params, k_update, update_actor)
-      return (ts.replace(agent=agent_state), stage), (m, info)
-
-    stage = replay_lib.stage_init(k, env.obs_dim, env.action_dim, episodic)
-    carry = (ts.replace(replay=None), stage)
-    (ts, stage), (metrics, infos) = jax.lax.scan(body, carry, jnp.arange(k))
-    ts = ts.replace(replay=replay_lib.commit(buffer, stage))
-    actor_steps = jnp.arange(k) % d == d - 1
-    metrics = {
-      # The actor's loss is NaN on steps without an actor step: average the others only (a
-      # NaN from a diverged actor step still shows).
-      name: jnp.sum(jnp.where(actor_steps, v, 0.0)) / jnp.sum(actor_steps)
-      if name == "actor_loss"
-      else jnp.mean(v)
-      for name, v in metrics.items()
-    }
-    metrics.update(loop_metrics(ts, infos))
-    # Checked by the driver at the chunk boundary: a seed whose losses or params (targets and
-    # optimizer states included) went non-finite must stop the run, not train on silently.
-    losses = [v for name, v in metrics.items() if name in agent.metric_names]
-    metrics["finite"] = all_finite((ts.agent, losses))
-    return ts, metrics
-
-  def evaluate_state(ts: TrainState):
-    return evaluate(ts.agent.actor_params, ts.seed)
-
-  return Trainer(init, collect_chunk, train_chunk, evaluate_state, env, agent, networks)
-
-
-class CompiledTrainer(NamedTuple):
-  """``Trainer`` functions vmapped over seeds and jitted (states are donated)."""
-
-  init: Any
-  collect_chunk: Any
-  train_chunk: Any
-  evaluate: Any
-  trainer: Trainer
-
-
-def compile_trainer(trainer: Trainer) -> CompiledTrainer:
-  return CompiledTrainer(
-    init=jax.jit(jax.vmap(trainer.init)),
-    collect_chunk=jax.jit(jax.vmap(trainer.collect_chunk), donate_argnums=0),
-    train_chunk=jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0),
-    evaluate=jax.jit(jax.vmap(trainer.evaluate)),
-    trainer=trainer,
-  )
-
-
-def precompile(
-  compiled: CompiledTrainer,
-  seeds: np.ndarray,
-  prior_params: Any = None,
-  collect: bool = True,
-) -> CompiledTrainer:
-  """Compiles ``init``, the chunk and the evaluation functions ahead of time for ``seeds``,
-  before ``init`` runs and allocates the replay buffers, so compile memory and buffer memory do
-  not add up in the peak RSS. Returns the trainer with those functions replaced by their
-  executables (same calls, same donation); ``collect=False`` leaves collection to compile on
-  first use."""
-  abstract = jax.eval_shape(compiled.init, seeds, prior_params)
-  compiled = compiled._replace(
-    init=compiled.init.lower(seeds, prior_params).compile(),
-    collect_chunk=compiled.collect_chunk.lower(abstract).compile()
-    if collect
-    else compiled.collect_chunk,
-    train_chunk=compiled.train_chunk.lower(abstract).compile(),
-    evaluate=compiled.evaluate.lower(abstract).compile(),
-  )
-  release_freed_memory()
-  return compiled
-
-
-def release_freed_memory() -> None:
-  """Returns the heap that compilation freed to the OS (glibc ``malloc_trim``; a no-op
-  elsewhere). Measured at humanoid sizes, 10 seeds: 2.13 -> 0.99 GiB RSS after compiling, which
-  the replay buffers allocated next would otherwise sit on top of."""
-  try:
-    ctypes.CDLL("libc.so.6").malloc_trim(0)
-  except (OSError, AttributeError):
-    pass
-
-
-def advance(
-  compiled: CompiledTrainer,
-  config: TrainConfig,
-  states: TrainState,
-  step: int,
-  refill_until: int = 0,
-):
-  """Runs one chunk starting at env step ``step`` (a Python int): random-action collection
-  before ``start_steps`` (and before ``refill_until``, after a buffer-less resume), else
-  training."""
-  if step < max(config.start_steps, refill_until):
-    return compiled.collect_chunk(states)
-  return compiled.train_chunk(states)
-
-
-# ----------------------------------------------------------------------------- the driver
+__all__ = [
+  "CompiledTrainer",
+  "RunResult",
+  "TrainState",
+  "Trainer",
+  "advance",
+  "all_finite",
+  "compile_trainer",
+  "make_trainer",
+  "precompile",
+  "release_freed_memory",
+  "run",
+]
 
 
 class RunResult(NamedTuple):
@@ -385,7 +161,7 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
 
   config = resolve(config)
   validate(config)
-  prior = load_prior(config) if get_potential(config.shaping).needs_prior else None
+  prior = shaping.load_prior(config)
   out = Path(config.out) if resume else _prepare_out(config)
   seeds = np.arange(config.seed, config.seed + config.seeds, dtype=np.int32)
   trainer = make_trainer(config, prior)
@@ -443,14 +219,13 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
         if out is not None:
           _write_csv(out / "metrics.csv", metrics_rows)
         raise _nonfinite_error(out, step, seeds[~finite])
-      if isinstance(states.replay, CompactReplayState):
-        overflow = np.asarray(jax.device_get(states.replay.overflow))
-        if overflow.any():
-          raise TapjaxError(
-            f"replay buffer of seed(s) {', '.join(map(str, seeds[overflow].tolist()))} lost "
-            f"episode boundaries at step {step}: more than {replay_lib.FAULT_SLACK} physics "
-            "faults within its window; rerun with --no-compact-replay"
-          )
+      overflow = np.asarray(jax.device_get(replay_lib.overflowed(states.replay)))
+      if overflow.any():  # [seeds] (a scalar False for the two-array layout)
+        raise TapjaxError(
+          f"replay buffer of seed(s) {', '.join(map(str, seeds[overflow].tolist()))} lost "
+          f"episode boundaries at step {step}: more than {replay_lib.FAULT_SLACK} physics "
+          "faults within its window; rerun with --no-compact-replay"
+        )
       if step % config.eval_every == 0 or step == config.steps:
         last_eval = do_eval(states, step)
         if bar is None:

@@ -15,10 +15,10 @@ jax.config.update(
 )
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
-from tapjax.config import TrainConfig  # noqa: E402
+from tapjax.config import TrainConfig, resolve  # noqa: E402
 
 # Small shapes, same code paths: every chunk trains (start_steps < steps), episodes truncate.
-TINY = TrainConfig(
+_TINY = TrainConfig(
   task="cartpole_balance",
   shaping="tap-self",
   seeds=1,
@@ -36,7 +36,22 @@ TINY = TrainConfig(
 
 
 def tiny(**overrides) -> TrainConfig:
-  return dataclasses.replace(TINY, **overrides)
+  """The tiny config with ``overrides``, resolved (as ``make_trainer`` takes it)."""
+  return resolve(dataclasses.replace(_TINY, **overrides))
+
+
+TINY = tiny()
+
+
+def bound(config: TrainConfig, batch, state=None, phi=None):
+  """``config.shaping``'s method bound to ``state`` and ``batch``, as the trainer binds it in
+  each update; ``phi`` is the potential function of a prior (what ``load_prior`` supplies)."""
+  from types import SimpleNamespace
+
+  from tapjax import shaping
+
+  prior = None if phi is None else SimpleNamespace(phi=phi)
+  return shaping.bind(shaping.make_method(config, prior), state, batch)
 
 
 @pytest.fixture(scope="session")

@@ -1,23 +1,43 @@
-"""`tapjax bench`: the FLOP count against the paper-size hand count, and a tiny smoke run."""
+"""`tapjax bench`: the FLOP count of the trainer's own update step, and a tiny smoke run."""
 
 import json
 
 import pytest
 
-from tapjax.bench import main, update_flops
-from tapjax.config import TrainConfig
+from tapjax.bench import bench_prior, main, update_flops
+from tapjax.config import TrainConfig, resolve
+from tapjax.trainer import make_trainer
+
+H = 64  # widths (64, 64) at cartpole sizes (obs 5, action 1)
 
 
-def test_flop_count_at_humanoid_sizes():
-  # 2.5 A + 9 C multiply-accumulates per row: A = 67*256 + 256*256 + 256*21 = 88064,
-  # C = 88*256 + 256*256 + 256 = 88320; batch 256, 2 FLOPs each.
-  base = update_flops(TrainConfig(shaping="base"), 67, 21)
-  assert base == pytest.approx(2 * 256 * (2.5 * 88064 + 9 * 88320))
-  assert base / 1e9 == pytest.approx(0.52, abs=0.005)
-  tap_q1 = update_flops(TrainConfig(shaping="tap-self", tap_critic="q1"), 67, 21)
-  assert tap_q1 / base == pytest.approx(1.26, abs=0.01)  # the issue's ratio
-  tap_min = update_flops(TrainConfig(shaping="tap-self"), 67, 21)
-  assert tap_min == pytest.approx(base + 2 * 256 * (88064 + 4 * 88320))
+def _macs_per_row(**overrides) -> float:
+  config = resolve(TrainConfig(task="cartpole_balance", seeds=1, hidden=(H, H), **overrides))
+  prior, _ = bench_prior(config, None)  # a method that needs a prior gets a random one
+  trainer = make_trainer(config, prior)
+  return update_flops(trainer, None if prior is None else prior.params) / (2 * config.batch_size)
+
+
+@pytest.mark.parametrize(
+  "shaping,extra",
+  [
+    ("base", 0.0),
+    ("tap-self", "A + 4C"),  # target actor at s, both twins at (s', pi'(s')) and (s, pi'(s))
+    ("tap-same", "2A + 4C"),  # the prior's actor and twins at s and s'
+    ("hurl", "A + 2C"),  # h = the (random) prior's V at s' only
+    ("dpbrs", 0.0),  # a scalar formula of the return so far
+  ],
+)
+def test_flop_count_is_the_matmuls_of_the_update_step(shaping, extra):
+  """Counted in the jaxpr of the step the trainer runs: TD3's 2.5 A + 9 C multiply-accumulates
+  per row (A actor, C one critic; actor step every 2nd update) less the first-layer input
+  gradients JAX never computes, plus what the shaping adds."""
+  a, c = 5 * H + H * H + H, 6 * H + H * H + H
+  base = 2.5 * a + 9 * c - (2 * 6 * H + 5 * H / 2)
+  add = {0.0: 0.0, "A + 4C": a + 4 * c, "2A + 4C": 2 * a + 4 * c, "A + 2C": a + 2 * c}[extra]
+  assert _macs_per_row(shaping=shaping) == base + add
+  if shaping == "tap-self":  # the fused pass evaluates both twins for Q1' too
+    assert _macs_per_row(shaping=shaping, tap_critic="q1") == base + add
 
 
 def test_bench_smoke_writes_json_and_table(tmp_path):
@@ -33,3 +53,17 @@ def test_bench_smoke_writes_json_and_table(tmp_path):
   assert "| td3 base | 1 |" in table
   assert set(result["section_s"]) == {"gemm", "physics", "updates", "end_to_end"}
   assert "Benchmark wall time" in table
+
+
+def test_bench_times_a_prior_method_with_a_random_prior_and_says_so(tmp_path):
+  flags = ["--task", "cartpole_balance", "--seeds", "2", "--algos", "td3", "--shapings"]
+  small = ["--e2e", "td3:tap-same:2", "--chunk-steps", "10", "--chunks", "1"]
+  main([*flags, "tap-same", *small, "--buffer-size", "1000", "--updates", "4"]
+       + ["--physics-steps", "5", "--out", str(tmp_path)])  # fmt: skip
+  result = json.loads((tmp_path / "cartpole_balance.json").read_text())
+  row = result["updates"][0]
+  assert row["prior"] == "prior: random init" and row["updates_per_s"] > 0
+  assert result["end_to_end"][0]["critic_loss_finite"]
+  assert (
+    "| td3 tap-same (prior: random init) | 2 |" in (tmp_path / "cartpole_balance.md").read_text()
+  )

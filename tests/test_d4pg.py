@@ -19,10 +19,10 @@ from tapjax.config import validate
 from tapjax.envs import Transition
 from tapjax.errors import TapjaxError
 from tapjax.networks import make_networks
-from tapjax.potentials import Potential, get_potential, shaping_reward
 from tapjax.replay import n_step_window
+from tapjax.shaping.base import shaping_reward
 
-from .conftest import tiny
+from .conftest import bound, tiny
 
 OBS_DIM = 5
 
@@ -150,10 +150,22 @@ def test_config_validation():
     validate(tiny(algo="d4pg", policy_freq=1, num_atoms=1))
 
 
-def _agent(shaping="base", potential=None, **overrides):
-  config = tiny(algo="d4pg", policy_freq=1, shaping=shaping, hidden=(16, 16), **overrides)
+def _agent(shaping="base", **overrides):
+  prior = "p" if shaping == "tap-same" else None
+  config = tiny(algo="d4pg", shaping=shaping, hidden=(16, 16), prior=prior, **overrides)
   nets = make_networks(OBS_DIM, 1, config.hidden, 1, config.num_atoms)
-  return config, nets, make_d4pg(config, nets, potential or get_potential(shaping))
+  return config, nets, make_d4pg(config, nets)
+
+
+def _jit_update(config, agent, update_actor, phi=None):
+  """``agent.update`` jitted with ``config``'s shaping bound inside, as the trainer does:
+  (state, batch, shaping state, key) -> (state, metrics)."""
+
+  def update(state, batch, shaping_state, key):
+    shaper = bound(config, batch, shaping_state, phi)
+    return agent.update(state, batch, shaper, key, update_actor)
+
+  return jax.jit(update)
 
 
 def _batch(key, b=8, r_t=None):
@@ -162,7 +174,7 @@ def _batch(key, b=8, r_t=None):
     obs_tm1=jax.random.normal(k[0], (b, OBS_DIM)),
     a_tm1=jax.random.uniform(k[1], (b, 1), minval=-1, maxval=1),
     r_t=jnp.linspace(0, 1, b) if r_t is None else jnp.full((b,), r_t),
-    discount_t=jnp.ones(b),
+    discount_t=jnp.full(b, 0.99),  # a sampled batch's discount: gamma d
     obs_t=jax.random.normal(k[2], (b, OBS_DIM)),
   )
 
@@ -188,10 +200,7 @@ def _other_targets(nets, seed):
 @pytest.mark.parametrize("shaping", ["base", "tap-self", "frozen"])
 def test_update_matches_hand_computation(shaping):
   """Shaping term (Eq. 6 with Phi = mean of the target distribution), target and loss."""
-  frozen = Potential("frozen", select=lambda agent, prior: prior, uses_agent_value=True)
-  config, nets, agent = _agent(
-    "base" if shaping == "frozen" else shaping, potential=frozen if shaping == "frozen" else None
-  )
+  config, nets, agent = _agent("tap-same" if shaping == "frozen" else shaping)
   z = np.linspace(config.v_min, config.v_max, config.num_atoms)
   state = agent.init(jax.random.PRNGKey(1))
   # Targets (and a prior) that differ from the online nets, so using the wrong params would show.
@@ -199,8 +208,10 @@ def test_update_matches_hand_computation(shaping):
   prior = _other_targets(nets, 4)
   potential_params = {"base": None, "tap-self": state.target_params, "frozen": prior}[shaping]
   batch = _batch(jax.random.PRNGKey(6))
-  update = jax.jit(agent.update, static_argnums=4)
-  _, metrics = update(state, batch, potential_params, jax.random.PRNGKey(7), False)
+  # tap-same with the agent's own value function on other params: a frozen prior's potential.
+  update = _jit_update(config, agent, False, phi=agent.value if shaping == "frozen" else None)
+  frozen = prior if shaping == "frozen" else None
+  _, metrics = update(state, batch, frozen, jax.random.PRNGKey(7))
 
   if shaping == "base":
     shaping_t = np.zeros(8)
@@ -209,7 +220,7 @@ def test_update_matches_hand_computation(shaping):
     phi_tm1, _ = _mean_by_hand(nets, potential_params, batch.obs_tm1, z)
     shaping_t = 0.99 * phi_t - phi_tm1
     generic = shaping_reward(
-      agent.value, potential_params, batch.obs_tm1, batch.obs_t, 0.99 * batch.discount_t
+      agent.value, potential_params, batch.obs_tm1, batch.obs_t, batch.discount_t
     )
     np.testing.assert_allclose(generic, shaping_t, rtol=1e-4, atol=1e-5)
   np.testing.assert_allclose(metrics["shaping_mean"], shaping_t.mean(), rtol=1e-4, atol=1e-5)
@@ -237,25 +248,24 @@ def test_update_matches_hand_computation(shaping):
 
 
 def test_clipped_metrics_in_the_update():
-  _, _, agent = _agent(v_min=-10.0, v_max=10.0)
+  config, _, agent = _agent(v_min=-10.0, v_max=10.0)
   state = agent.init(jax.random.PRNGKey(0))
-  update = jax.jit(agent.update, static_argnums=4)
-  _, m = update(state, _batch(jax.random.PRNGKey(1), r_t=50.0), None, None, True)
+  update = _jit_update(config, agent, True)
+  _, m = update(state, _batch(jax.random.PRNGKey(1), r_t=50.0), None, None)
   np.testing.assert_allclose([m["clipped_low"], m["clipped_high"]], [0.0, 1.0], atol=1e-6)
-  _, m = update(state, _batch(jax.random.PRNGKey(1), r_t=-50.0), None, None, True)
+  _, m = update(state, _batch(jax.random.PRNGKey(1), r_t=-50.0), None, None)
   np.testing.assert_allclose([m["clipped_low"], m["clipped_high"]], [1.0, 0.0], atol=1e-6)
 
 
 def test_every_update_moves_actor_and_targets():
-  _, _, agent = _agent()
+  config, _, agent = _agent()
   state = agent.init(jax.random.PRNGKey(0))
   batch = _batch(jax.random.PRNGKey(1))
-  update = jax.jit(agent.update, static_argnums=4)
-  critic_only, m = update(state, batch, None, None, False)
+  critic_only, m = _jit_update(config, agent, False)(state, batch, None, None)
   assert "actor_loss" not in m
   same = jax.tree.map(jnp.array_equal, critic_only.target_params, state.target_params)
   assert all(jax.tree.leaves(same))
-  new, m = update(state, batch, None, None, True)
+  new, m = _jit_update(config, agent, True)(state, batch, None, None)
   assert set(m) == set(agent.metric_names)
   assert not all(
     jax.tree.leaves(jax.tree.map(jnp.array_equal, new.actor_params, state.actor_params))
@@ -270,14 +280,15 @@ def test_every_update_moves_actor_and_targets():
   assert int(new.updates) == 1
 
 
-def _probe(agent, potential, prior=None, steps=1500, b=32):
+def _probe(config, agent, prior=None, steps=1500, b=32):
   """A one-state chain: constant obs, any action, reward 1, never terminal."""
   obs = jnp.full((b, OBS_DIM), 0.5)
+  phi = agent.value if prior is not None else None
 
   def body(state, key):
     a = jax.random.uniform(key, (b, 1), minval=-1.0, maxval=1.0)
-    batch = Transition(obs, a, jnp.ones(b), jnp.ones(b), obs)
-    state, m = agent.update(state, batch, potential.select(state, prior), key, True)
+    batch = Transition(obs, a, jnp.ones(b), jnp.full(b, config.gamma), obs)
+    state, m = agent.update(state, batch, bound(config, batch, prior, phi), key, True)
     return state, m["q_mean"]
 
   run = jax.jit(lambda s, k: jax.lax.scan(body, s, jax.random.split(k, steps)))
@@ -289,30 +300,29 @@ def test_probe_mean_converges_to_the_analytic_value():
   """gamma 0.9, r 1: Q = V = 10. TAP-Self learns Q - V/2 = 5 (its fixed point, REFERENCE.md);
   a frozen prior Phi learns Q - Phi (Eq. 9)."""
   probe = dict(gamma=0.9, tau=0.1, v_min=-20.0, v_max=20.0)
-  _, _, base = _agent("base", **probe)
-  state, q, obs = _probe(base, get_potential("base"))
+  config, _, base = _agent("base", **probe)
+  state, q, obs = _probe(config, base)
   assert abs(q[0]) < 2.0  # starts near 0, far from the answer
   np.testing.assert_allclose(q[-100:].mean(), 10.0, atol=0.05)
   np.testing.assert_allclose(base.value(state.target_params, obs[:1]), [10.0], atol=0.05)
 
-  _, _, tap = _agent("tap-self", **probe)
-  state, q, _ = _probe(tap, get_potential("tap-self"))
+  config, _, tap = _agent("tap-self", **probe)
+  state, q, _ = _probe(config, tap)
   np.testing.assert_allclose(q[-100:].mean(), 5.0, atol=0.05)
   np.testing.assert_allclose(tap.value(state.target_params, obs[:1]), [5.0], atol=0.05)
 
-  frozen = Potential("frozen", select=lambda agent, prior: prior, uses_agent_value=True)
-  _, _, same = _agent(potential=frozen, **probe)
+  config, _, same = _agent("tap-same", **probe)
   prior = state.target_params  # the TAP-Self run's targets: Phi_prior ~ 5
   phi_prior = float(same.value(prior, obs[:1])[0])
-  _, q, _ = _probe(same, frozen, prior=prior)
+  _, q, _ = _probe(config, same, prior=prior)
   np.testing.assert_allclose(q[-100:].mean(), 10.0 - phi_prior, atol=0.05)
 
 
 def test_tiny_d4pg_tap_self_run_end_to_end():
   """With 3-step returns (the replay windows are checked in test_replay.py)."""
-  from tapjax.train import LOOP_METRICS, advance, compile_trainer, make_trainer
+  from tapjax.trainer import LOOP_METRICS, advance, compile_trainer, make_trainer
 
-  config = tiny(algo="d4pg", policy_freq=1, shaping="tap-self", hidden=(16, 16), n_step=3)
+  config = tiny(algo="d4pg", shaping="tap-self", hidden=(16, 16), n_step=3)
   validate(config)
   compiled = compile_trainer(make_trainer(config))
   states = compiled.init(np.asarray([0, 1], np.int32))

@@ -187,15 +187,29 @@ def test_maze_main_cli_smoke(tiny, capsys):
     ["--out", str(out), "--seeds", "1", "--steps", "2000", "--eval-every", "500"]
     + ["--stages", "500", "1000", "--alpha", "0.1", "--max-episode-steps", "50"]
   )
-  assert "claims held" in capsys.readouterr().out
+  printed = capsys.readouterr().out
   for f in ["fig1_maze.png", "fig1b_success.png", "fig8_random_init.png", "success.csv"]:
     assert (out / f).stat().st_size > 0
   summary = json.loads((out / "summary.json").read_text())
   assert summary["config"]["seeds"] == TINY.seeds
-  assert set(summary["claims"]) == {
+  claims = summary["claims"]
+  assert set(claims) == {
     "later_prior_learns_faster",
     "last_prior_success_1_at_once",
     "better_prior_fewer_trap_visits",
   }
+  # What it prints is what it saved, and each verdict follows from the numbers saved with it.
+  held = {k: v["held"] for k, v in claims.items()}
+  assert f"claims held: {held}" in printed
+  faster = claims["later_prior_learns_faster"]
+  auc = [faster["mean_success_over_run"][n] for n in ("TAP-500", "TAP-1k")]
+  assert faster["held"] == (auc[0] <= auc[1] + 0.01 and auc[1] > auc[0])
+  at_once = claims["last_prior_success_1_at_once"]
+  assert at_once["variant"] == "TAP-1k" and at_once["first_eval_step"] == 500
+  assert at_once["held"] == (at_once["success_at_first_eval"] == 1.0)
+  trap = claims["better_prior_fewer_trap_visits"]["trap_visit_percent"]
+  held_trap = trap["Base"] > trap["TAP-500"] > trap["TAP-1k"]
+  assert claims["better_prior_fewer_trap_visits"]["held"] == held_trap
+  assert all(0.0 <= x <= 100.0 for x in trap.values())
   pct = mz.visit_percent(tiny[0], "Base")
   assert pct.shape == (MAZE.height, MAZE.width) and pct.sum() == pytest.approx(100.0)

@@ -8,10 +8,12 @@ import jax
 import numpy as np
 import pytest
 
-from tapjax import checkpoint
+from tapjax import checkpoint, replay, shaping
 from tapjax.errors import TapjaxError
-from tapjax.priors import POTENTIALS_DIR, load_prior
-from tapjax.train import run
+from tapjax.networks import make_networks
+from tapjax.priors import POTENTIALS_DIR
+from tapjax.shaping import load_prior
+from tapjax.train import make_trainer, run
 
 from .conftest import tiny
 
@@ -62,10 +64,33 @@ def test_tap_same_trains_with_a_frozen_prior_mapped_seed_i_to_i_plus_1(prior_run
     assert _equal(_slice(prior.params, i), _slice(one.params, 0))
 
   result = run(config)
-  assert _equal(result.states.prior, prior.params)  # bit-identical after training: frozen
-  shaping = [r["shaping_mean"] for r in result.metrics if np.isfinite(r["shaping_mean"])]
-  assert shaping and all(np.isfinite(shaping)) and any(s != 0.0 for s in shaping)
+  assert _equal(result.states.shaping, prior.params)  # bit-identical after training: frozen
   assert checkpoint.steps(tmp_path / "same" / POTENTIALS_DIR) == [80]  # its own, at the end
+
+  # Rows sampled from a trained seed's buffer are shaped by gamma * Phi(s') - Phi(s), Phi the
+  # restored prior's V = min of its twin critics at its actor's action, by hand; per row (the
+  # bound method) and in the trainer's own update step (its shaping_mean).
+  trainer = make_trainer(config, prior)
+  for seed in (0, 2):
+    ts = _slice(result.states, seed)
+    stage = replay.stage_init(1, 5, 1)  # nothing staged
+    k_sample, k_update = jax.random.split(jax.random.PRNGKey(seed))
+    batch = replay.sample_n_staged(ts.replay, stage, k_sample, config.batch_size, 1, 0.99)
+    np.testing.assert_array_equal(batch.discount_t, np.float32(0.99))  # cartpole: no terminal
+    nets = make_networks(5, 1, prior.config.hidden)
+    p = _slice(prior.params, seed)
+
+    def phi(obs, p=p, nets=nets):
+      return np.asarray(nets.critic(p.critic, obs, nets.actor(p.actor, obs))).min(axis=0)
+
+    by_hand = 0.99 * phi(batch.obs_t) - phi(batch.obs_tm1)
+    assert np.abs(by_hand).max() > 1e-3  # a real potential difference, not zero
+    rows = shaping.bind(trainer.method, ts.shaping, batch).apply({}, ts.agent.updates)
+    np.testing.assert_allclose(rows.shaping_t, by_hand, rtol=1e-5, atol=1e-6)
+    _, m = jax.jit(trainer.update_step, static_argnums=5)(
+      ts, ts.replay, stage, k_sample, k_update, False
+    )
+    np.testing.assert_allclose(m["shaping_mean"], by_hand.mean(), rtol=1e-5, atol=1e-6)
 
 
 def test_prior_without_potential_saves_is_read_from_its_checkpoint(prior_run, tmp_path):
@@ -138,7 +163,7 @@ def test_hurl_trains_with_a_frozen_heuristic_and_anneals_lambda(prior_run, tmp_p
   assert (prior.params["lo"] <= prior.params["hi"]).all()  # and the range it is clipped to
   assert not _equal(_slice(prior.params, 0), _slice(prior.params, 1))  # one fit per seed
   result = run(config)
-  assert _equal(result.states.prior, prior.params)  # bit-identical after training: frozen
+  assert _equal(result.states.shaping, prior.params)  # bit-identical after training: frozen
   summary = json.loads((tmp_path / "hurl" / "summary.json").read_text())
   assert summary["prior_step"] == 80 and summary["prior_seeds"] == [1, 0]
   np.testing.assert_allclose(summary["heuristic_fit_mse"], prior.fit_loss, rtol=1e-5)

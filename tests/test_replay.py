@@ -230,9 +230,12 @@ def test_n_step_sample_draws_the_rows_of_the_1_step_sample():
   for tr, valid, _ in _episode_stream(30):
     stage = replay.stage_add(stage, tr, jnp.bool_(valid))
   key = jax.random.PRNGKey(3)
-  one = replay.sample_staged(buf, stage, key, 64)
+  one = replay.sample_staged(buf, stage, key, 64)  # stored rows: discount d
+  # The batch an update trains on carries the bootstrap discount gamma d (rlax's convention).
   jax.tree.map(
-    np.testing.assert_array_equal, replay.sample_n_staged(buf, stage, key, 64, 1, 0.9), one
+    np.testing.assert_array_equal,
+    replay.sample_n_staged(buf, stage, key, 64, 1, 0.9),
+    one._replace(discount_t=0.9 * one.discount_t),
   )
   three = replay.sample_n_staged(buf, stage, key, 64, 3, 0.9)
   np.testing.assert_array_equal(three.obs_tm1, one.obs_tm1)

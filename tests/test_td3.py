@@ -7,9 +7,8 @@ import numpy as np
 from tapjax.agents.td3 import make_td3, td3_target
 from tapjax.envs import Transition
 from tapjax.networks import make_networks
-from tapjax.potentials import get_potential
 
-from .conftest import tiny
+from .conftest import bound, tiny
 
 
 def test_td3_target_clipped_double_q_and_truncation():
@@ -30,7 +29,7 @@ def _batch(key, b=8, obs_dim=5):
     obs_tm1=jax.random.normal(k[0], (b, obs_dim)),
     a_tm1=jax.random.uniform(k[1], (b, 1), minval=-1, maxval=1),
     r_t=jnp.linspace(0, 1, b),
-    discount_t=jnp.ones(b),
+    discount_t=jnp.full(b, 0.99),  # a sampled batch's discount: gamma d
     obs_t=jax.random.normal(k[2], (b, obs_dim)),
   )
 
@@ -38,12 +37,12 @@ def _batch(key, b=8, obs_dim=5):
 def test_td3_update_target_smoothing_and_delayed_actor():
   config = tiny(shaping="base", hidden=(8, 8))
   nets = make_networks(5, 1, config.hidden)
-  agent = make_td3(config, nets, get_potential("base"))
+  agent = make_td3(config, nets)
   state = agent.init(jax.random.PRNGKey(0))
   batch = _batch(jax.random.PRNGKey(1))
   key = jax.random.PRNGKey(2)
 
-  new, metrics = agent.update(state, batch, None, key, False)
+  new, metrics = agent.update(state, batch, bound(config, batch), key, False)
   # Hand computation of the target: smoothed target action, min of twins, gamma bootstrap.
   noise = np.clip(0.2 * np.asarray(jax.random.normal(key, batch.a_tm1.shape)), -0.5, 0.5)
   a_t = np.clip(np.asarray(nets.actor(state.target_params.actor, batch.obs_t)) + noise, -1, 1)
@@ -61,7 +60,7 @@ def test_td3_update_target_smoothing_and_delayed_actor():
     new.critic_params["VmapMLP_0"]["Dense_1"]["kernel"],
     state.critic_params["VmapMLP_0"]["Dense_1"]["kernel"],
   )
-  after, m2 = agent.update(new, batch, None, key, True)
+  after, m2 = agent.update(new, batch, bound(config, batch), key, True)
   assert "actor_loss" in m2
   expected_target = jax.tree.map(
     lambda t, o: 0.005 * o + 0.995 * t, new.target_params.critic, after.critic_params

@@ -15,7 +15,7 @@ import time
 import jax
 import numpy as np
 
-from tapjax.config import TrainConfig
+from tapjax.config import TrainConfig, resolve
 from tapjax.train import compile_trainer, make_trainer
 
 if __name__ == "__main__":
@@ -31,7 +31,7 @@ if __name__ == "__main__":
     buffer_size=10_000,
     progress=False,
   )
-  compiled = compile_trainer(make_trainer(config))
+  compiled = compile_trainer(make_trainer(resolve(config)))
   seeds = np.arange(10, dtype=np.int32)
   t = time.perf_counter()
   abstract = jax.eval_shape(compiled.init, seeds)

@@ -17,7 +17,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from tapjax.config import TrainConfig
+from tapjax.config import TrainConfig, resolve
 from tapjax.train import compile_trainer, make_trainer
 
 HERE = Path(__file__).parent
@@ -43,7 +43,7 @@ if __name__ == "__main__":
     progress=False,
   )
   t0 = time.perf_counter()
-  compiled = compile_trainer(make_trainer(config))
+  compiled = compile_trainer(make_trainer(resolve(config)))
   states = compiled.init(np.arange(args.seeds, dtype=np.int32))
   jax.block_until_ready(states)
   t_init = time.perf_counter() - t0

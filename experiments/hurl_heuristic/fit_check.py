@@ -19,7 +19,8 @@ import numpy as np
 from tapjax.config import TrainConfig
 from tapjax.envs import make_env
 from tapjax.heuristics import label_steps, make_rollout
-from tapjax.priors import _prior_agent, load_prior, load_targets, snapshot_steps
+from tapjax.priors import load_targets, prior_agent, snapshot_steps
+from tapjax.shaping import load_prior
 
 prior_dir = sys.argv[1] if len(sys.argv) > 1 else "experiments/cartpole_balance_td3/runs/base"
 task = sys.argv[2] if len(sys.argv) > 2 else "cartpole_balance"
@@ -32,7 +33,7 @@ print(
 )
 prior_config, targets, _ = load_targets(prior_dir)
 env = make_env(task, config.episode_length)
-agent = _prior_agent(prior_config)
+agent = prior_agent(prior_config)
 k = prior.prior_seeds[0]
 rollout = jax.jit(make_rollout(env, agent.act, 1, 0.0, config.gamma))
 obs, g, _ = rollout(jax.tree.map(lambda x: x[k], targets.actor), jax.random.PRNGKey(7))

@@ -71,11 +71,11 @@ if __name__ == "__main__":
   import numpy as np
 
   from tapjax import checkpoint
-  from tapjax.config import TrainConfig
+  from tapjax.config import TrainConfig, resolve
   from tapjax.train import compile_trainer, make_trainer
 
   config = TrainConfig.from_dict(json.loads((full / "config.json").read_text()))
-  like = compile_trainer(make_trainer(config)).init(np.arange(2, dtype=np.int32))
+  like = compile_trainer(make_trainer(resolve(config))).init(np.arange(2, dtype=np.int32))
   a, step_a = checkpoint.restore_latest(full / "checkpoints", like)
   b, step_b = checkpoint.restore_latest(cut / "checkpoints", like)
   leaves = list(zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))

@@ -15,16 +15,16 @@ def make_agent_networks(config, obs_dim: int, action_dim: int):
   return make_networks(obs_dim, action_dim, config.hidden, num_critics, critic_out)
 
 
-def make_agent(config, networks, potential) -> Agent:
+def make_agent(config, networks) -> Agent:
   """Builds the agent named by ``config.algo``."""
   if config.algo == "td3":
     from tapjax.agents import td3
 
-    return td3.make_td3(config, networks, potential)
+    return td3.make_td3(config, networks)
   if config.algo == "d4pg":
     from tapjax.agents import d4pg
 
-    return d4pg.make_d4pg(config, networks, potential)
+    return d4pg.make_d4pg(config, networks)
   raise TapjaxError(f"unknown algo {config.algo!r}; valid: {', '.join(ALGOS)}")
 
 

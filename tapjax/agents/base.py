@@ -1,4 +1,5 @@
-"""What every agent provides, so the trainer and potentials need not know which one runs."""
+"""What every agent provides, so the trainer and the shaping methods need not know which one
+runs."""
 
 from __future__ import annotations
 
@@ -25,8 +26,11 @@ class Agent(NamedTuple):
   init:   (key) -> agent state (has ``.target_params`` and ``.actor_params``)
   act:    (actor_params, obs [obs_dim]) -> deterministic action [action_dim]
   value:  (TargetParams, obs [B, obs_dim]) -> [B], V(s) = Q(s, pi(s)) used as TAP potential
-  update: (state, batch, potential_params, key, update_actor) -> (state, metrics); update_actor
-    is a Python bool or a traced scalar bool (see ``maybe_actor_step``)
+  update: (state, batch, shaper, key, update_actor) -> (state, metrics); ``shaper`` is a
+    ``tapjax.shaping.Shaper`` (the shaping method bound to its state and this batch: the agent
+    evaluates its target value V' where the shaper asks and builds its target from the reward
+    term and discount the shaper returns); update_actor is a Python bool or a traced scalar
+    bool (see ``maybe_actor_step``)
   metric_names: every key ``update`` may return; ``actor_loss`` is the actor step's (NaN, or
     absent for a static False, when the step skipped the actor).
   """

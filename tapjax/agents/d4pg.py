@@ -1,4 +1,4 @@
-"""D4PG (Barth-Maron et al., 2018) with a pluggable shaping potential, TAP paper Table 2.
+"""D4PG (Barth-Maron et al., 2018), TAP paper Table 2, shaped by whatever method it is handed.
 
 One critic outputs the logits of a categorical return distribution on ``num_atoms`` evenly spaced
 atoms ``z`` on [v_min, v_max]. The critic is trained by cross-entropy against the L2 (Cramer)
@@ -19,9 +19,12 @@ Choices, and why:
   potential overestimates Q, so the default support is [-100, 100] (see ``TrainConfig.v_min``).
 * n-step returns (``config.n_step``, default 1 as the paper's code): the replay sampler reads
   the window from consecutive rows (``replay.sample_n_staged``) and hands the update its
-  return as ``r_t`` and ``gamma^(k-1) d`` as ``discount_t``, so ``gamma * discount_t`` is the
-  bootstrap discount gamma^k of a k-step window here as for a 1-step row. Shaping needs no
-  change: the shaping terms of a window telescope to gamma^k Phi(s_k) - Phi(s_0).
+  return as ``r_t`` and the bootstrap discount gamma^k d as ``discount_t``, as for a 1-step
+  row (gamma d). Shaping needs no change: the shaping terms of a window telescope to
+  gamma^k Phi(s_k) - Phi(s_0).
+* The shaping method (a ``tapjax.shaping.Shaper``) asks for the target value V' at some batch
+  observations (``value_at``); they join the bootstrap pass over s_t, and with no target
+  smoothing V'(s_t) is the mean of the bootstrap distribution itself.
 """
 
 from __future__ import annotations
@@ -42,14 +45,7 @@ from tapjax.agents.base import (
   maybe_actor_step,
 )
 from tapjax.envs import Transition
-from tapjax.potentials import (
-  Potential,
-  episodic_shaping,
-  heuristic_terms,
-  hurl_lambda_of,
-  potential_phi,
-  shaping_reward,
-)
+from tapjax.shaping.base import Shaper
 
 
 def categorical_l2_project(z_p: chex.Array, probs: chex.Array, z_q: chex.Array) -> chex.Array:
@@ -109,7 +105,7 @@ def d4pg_target(
   return jax.lax.stop_gradient(target), low, high
 
 
-def make_d4pg(config, networks, potential: Potential) -> Agent:
+def make_d4pg(config, networks) -> Agent:
   """D4PG as a pure-function agent. ``config`` is a ``TrainConfig``; ``networks`` must have one
   critic with ``config.num_atoms`` outputs (``make_networks(..., 1, config.num_atoms)``)."""
   actor_opt = optax.adam(config.actor_lr)
@@ -134,44 +130,32 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
     """V(s) = E[Z'(s, pi'(s))], the mean of the critic's distribution; TAP's Phi (Eq. 5)."""
     return mean_fn(logits_fn(params.critic, obs, networks.actor(params.actor, obs)))
 
-  phi = potential_phi(potential, value)
-
   def update(
     state: ActorCriticState,
     batch: Transition,
-    potential_params: Any,
+    shaper: Shaper,
     key: chex.Array,
     update_actor: bool,
   ):
     del key  # no target policy smoothing: nothing random in a D4PG update
     chex.assert_rank([batch.obs_tm1, batch.a_tm1, batch.r_t, batch.discount_t], [2, 2, 1, 1])
-    # gamma^k d for a k-step window (replay.n_step_window); gamma d for a 1-step row.
-    discount_t = config.gamma * batch.discount_t
     targets = state.target_params
+    b = batch.r_t.shape[0]
 
-    if potential.name == "tap-self":
-      # Fused TAP-Self pass: with no target smoothing, the bootstrap distribution at
-      # (s_t, pi'(s_t)) is also Phi(s_t)'s, so one target pass over [s_t; s_tm1] gives the
-      # bootstrap distribution and both potentials.
-      b = batch.r_t.shape[0]
-      obs = jnp.concatenate([batch.obs_t, batch.obs_tm1])
-      logits = logits_fn(potential_params.critic, obs, networks.actor(potential_params.actor, obs))
-      probs = jax.nn.softmax(logits)
+    # One target pass over s_t and the other observations the shaping asks V' at: the
+    # bootstrap distribution at (s_t, pi'(s_t)) and, by its mean, V'(s_t) come from the same
+    # rows (TAP-Self: one pass over [s_t; s_tm1]).
+    others = [name for name in shaper.value_at if name != "obs_t"]
+    obs = jnp.concatenate([batch.obs_t, *(getattr(batch, n) for n in others)])
+    probs = jax.nn.softmax(logits_fn(targets.critic, obs, networks.actor(targets.actor, obs)))
+    probs_t = probs[:b]
+    values = {}
+    if shaper.value_at:
       v = probs @ z
-      probs_t = probs[:b]
-      shaping_t = jax.lax.stop_gradient(discount_t * v[:b] - v[b:])  # Eq. (6)
-    else:
-      a_t = networks.actor(targets.actor, batch.obs_t)
-      probs_t = jax.nn.softmax(logits_fn(targets.critic, batch.obs_t, a_t))
-      if potential.name == "base":
-        shaping_t = jnp.zeros_like(batch.r_t)
-      elif potential.heuristic:  # HuRL: extra reward and a smaller discount, not PBRS
-        lam = hurl_lambda_of(config, state.updates)
-        shaping_t, discount_t = heuristic_terms(phi, potential_params, batch.obs_t, discount_t, lam)
-      elif potential.episodic:  # DPBRS: a potential of the return so far
-        shaping_t = episodic_shaping(phi, potential_params, batch.g_tm1, batch.r_t, discount_t)
-      else:
-        shaping_t = shaping_reward(phi, potential_params, batch.obs_tm1, batch.obs_t, discount_t)
+      at = {"obs_t": 0, **{n: j + 1 for j, n in enumerate(others)}}
+      values = {n: v[at[n] * b : (at[n] + 1) * b] for n in shaper.value_at}
+    shaped = shaper.apply(values, state.updates)
+    shaping_t, discount_t = shaped.shaping_t, shaped.discount_t
     target_probs, low, high = jax.vmap(d4pg_target, in_axes=(0, 0, 0, 0, None))(
       batch.r_t, discount_t, shaping_t, probs_t, z
     )
@@ -191,10 +175,8 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
       "target_mean": jnp.mean(jax.lax.stop_gradient(target_mean)),
       "clipped_low": jnp.mean(low),
       "clipped_high": jnp.mean(high),
+      **shaped.metrics,
     }
-
-    if potential.heuristic:
-      metrics["hurl_lambda"] = lam
 
     def actor_loss(actor_params):
       a = networks.actor(actor_params, batch.obs_tm1)
@@ -211,5 +193,5 @@ def make_d4pg(config, networks, potential: Potential) -> Agent:
     "shaping_mean",
     "clipped_low",
     "clipped_high",
-  ) + (("hurl_lambda",) if potential.heuristic else ())
+  )
   return Agent(init=init, act=act, value=value, update=update, metric_names=names)

@@ -1,7 +1,11 @@
-"""TD3 (Fujimoto et al., 2018) with a pluggable shaping potential, TAP paper Table 1.
+"""TD3 (Fujimoto et al., 2018), TAP paper Table 1, shaped by whatever method it is handed.
 
-``make_td3`` returns pure functions; the delayed actor/target update is a static flag so the
-trainer can unroll ``policy_freq`` critic updates per scan step instead of masking work away.
+``make_td3`` returns pure functions. ``update`` takes a ``tapjax.shaping.Shaper`` (a shaping
+method bound to its state and the batch): the agent evaluates its target networks at the
+observations the method asks for (``value_at``) in the same pass as its bootstrap, hands it
+those values, and builds the clipped double-Q target from the reward term and discount the
+method returns. The delayed actor/target step is ``update_actor``: a Python bool, or a traced
+bool inside the trainer's scan (``lax.cond``, see ``agents.base.maybe_actor_step``).
 """
 
 from __future__ import annotations
@@ -22,14 +26,7 @@ from tapjax.agents.base import (
   maybe_actor_step,
 )
 from tapjax.envs import Transition
-from tapjax.potentials import (
-  Potential,
-  episodic_shaping,
-  heuristic_terms,
-  hurl_lambda_of,
-  potential_phi,
-  shaping_reward,
-)
+from tapjax.shaping.base import Shaper
 
 
 def td3_target(
@@ -48,8 +45,8 @@ def td3_target(
   return jax.lax.stop_gradient(r_t + shaping_t + discount_t * jnp.min(q_t, axis=0))
 
 
-def make_td3(config, networks, potential: Potential) -> Agent:
-  """TD3 as a pure-function agent. ``config`` is a ``TrainConfig``."""
+def make_td3(config, networks) -> Agent:
+  """TD3 as a pure-function agent. ``config`` is a resolved ``TrainConfig``."""
   actor_opt = optax.adam(config.actor_lr)
   critic_opt = optax.adam(config.critic_lr)
 
@@ -59,23 +56,24 @@ def make_td3(config, networks, potential: Potential) -> Agent:
   def act(actor_params: Any, obs: chex.Array) -> chex.Array:
     return networks.actor(actor_params, obs[None])[0]
 
-  def value(params: TargetParams, obs: chex.Array) -> chex.Array:
-    """V(s) = Q'(s, pi'(s)); ``config.tap_critic`` picks Q1' or the min of the twins."""
-    q = networks.critic(params.critic, obs, networks.actor(params.actor, obs))
+  def reduce(q: chex.Array) -> chex.Array:
+    """V from the twin critics [2, B]: ``config.tap_critic`` picks Q1' or their minimum."""
     return q[0] if config.tap_critic == "q1" else jnp.min(q, axis=0)
 
-  phi = potential_phi(potential, value)
+  def value(params: TargetParams, obs: chex.Array) -> chex.Array:
+    """V(s) = Q'(s, pi'(s)), TAP's potential (Eq. 5)."""
+    return reduce(networks.critic(params.critic, obs, networks.actor(params.actor, obs)))
 
   def update(
     state: ActorCriticState,
     batch: Transition,
-    potential_params: Any,
+    shaper: Shaper,
     key: chex.Array,
     update_actor: bool,
   ):
     chex.assert_rank([batch.obs_tm1, batch.a_tm1, batch.r_t], [2, 2, 1])
-    discount_t = config.gamma * batch.discount_t
     targets = state.target_params
+    b = batch.r_t.shape[0]
 
     # Target policy smoothing: eps ~ clip(N(0, 0.2), -0.5, 0.5).
     noise = jnp.clip(
@@ -83,35 +81,25 @@ def make_td3(config, networks, potential: Potential) -> Agent:
       -config.noise_clip,
       config.noise_clip,
     )
-    if potential.name == "tap-self":
-      # Fused TAP-Self pass (same values as the generic path, fewer and larger matmuls): one
-      # target-actor pass over [s_t; s_tm1] and one target-critic pass over
-      # [(s_t, pi'(s_t) + eps); (s_t, pi'(s_t)); (s_tm1, pi'(s_tm1))].
-      b = batch.r_t.shape[0]
-      pi = networks.actor(potential_params.actor, jnp.concatenate([batch.obs_t, batch.obs_tm1]))
-      pi_t, pi_tm1 = pi[:b], pi[b:]
-      a_t = jnp.clip(pi_t + noise, -1.0, 1.0)
-      q = networks.critic(
-        potential_params.critic,
-        jnp.concatenate([batch.obs_t, batch.obs_t, batch.obs_tm1]),
-        jnp.concatenate([a_t, pi_t, pi_tm1]),
-      )
-      reduce = (lambda v: v[0]) if config.tap_critic == "q1" else (lambda v: jnp.min(v, axis=0))
-      q_t, phi_t, phi_tm1 = q[:, :b], reduce(q[:, b : 2 * b]), reduce(q[:, 2 * b :])
-      shaping_t = jax.lax.stop_gradient(discount_t * phi_t - phi_tm1)  # Eq. (6)
-    else:
-      a_t = jnp.clip(networks.actor(targets.actor, batch.obs_t) + noise, -1.0, 1.0)
-      q_t = networks.critic(targets.critic, batch.obs_t, a_t)
-      if potential.name == "base":
-        shaping_t = jnp.zeros_like(batch.r_t)
-      elif potential.heuristic:  # HuRL: extra reward and a smaller discount, not PBRS
-        lam = hurl_lambda_of(config, state.updates)
-        shaping_t, discount_t = heuristic_terms(phi, potential_params, batch.obs_t, discount_t, lam)
-      elif potential.episodic:  # DPBRS: a potential of the return so far
-        shaping_t = episodic_shaping(phi, potential_params, batch.g_tm1, batch.r_t, discount_t)
-      else:
-        shaping_t = shaping_reward(phi, potential_params, batch.obs_tm1, batch.obs_t, discount_t)
-    y = td3_target(batch.r_t, discount_t, q_t, shaping_t)
+    # One target-actor pass over s_t and the other observations the shaping asks V' at, and
+    # one target-critic pass over (s_t, pi'(s_t) + eps) and each (s, pi'(s)) asked for: fewer,
+    # larger matmuls than one pass each (TAP-Self: [s_t; s_tm1] and three row blocks).
+    names = shaper.value_at
+    others = [name for name in names if name != "obs_t"]
+    pi = networks.actor(
+      targets.actor, jnp.concatenate([batch.obs_t, *(getattr(batch, n) for n in others)])
+    )
+    pi_at = {"obs_t": pi[:b], **{n: pi[(j + 1) * b : (j + 2) * b] for j, n in enumerate(others)}}
+    a_t = jnp.clip(pi_at["obs_t"] + noise, -1.0, 1.0)
+    q = networks.critic(
+      targets.critic,
+      jnp.concatenate([batch.obs_t, *(getattr(batch, n) for n in names)]),
+      jnp.concatenate([a_t, *(pi_at[n] for n in names)]),
+    )  # [2, (1 + len(names)) * B]
+    q_t = q[:, :b]
+    values = {n: reduce(q[:, (i + 1) * b : (i + 2) * b]) for i, n in enumerate(names)}
+    shaped = shaper.apply(values, state.updates)
+    y = td3_target(batch.r_t, shaped.discount_t, q_t, shaped.shaping_t)
 
     def critic_loss(critic_params):
       q = networks.critic(critic_params, batch.obs_tm1, batch.a_tm1)  # [2, B]
@@ -122,12 +110,10 @@ def make_td3(config, networks, potential: Potential) -> Agent:
     metrics = {
       "critic_loss": c_loss,
       "q_mean": jnp.mean(q),
-      "shaping_mean": jnp.mean(shaping_t),
+      "shaping_mean": jnp.mean(shaped.shaping_t),
       "target_mean": jnp.mean(y),
+      **shaped.metrics,
     }
-
-    if potential.heuristic:
-      metrics["hurl_lambda"] = lam
 
     def actor_loss(actor_params):
       a = networks.actor(actor_params, batch.obs_tm1)
@@ -137,5 +123,4 @@ def make_td3(config, networks, potential: Potential) -> Agent:
     return state, metrics if a_loss is None else {**metrics, "actor_loss": a_loss}
 
   names = ("critic_loss", "actor_loss", "q_mean", "target_mean", "shaping_mean")
-  names += ("hurl_lambda",) if potential.heuristic else ()
   return Agent(init=init, act=act, value=value, update=update, metric_names=names)

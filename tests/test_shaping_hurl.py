@@ -14,9 +14,9 @@ from tapjax.config import validate
 from tapjax.errors import TapjaxError
 from tapjax.heuristics import discounted_returns, label_steps, make_fit
 from tapjax.networks import make_networks
-from tapjax.potentials import get_potential, heuristic_terms, hurl_lambda, hurl_lambda_of
+from tapjax.shaping.hurl import heuristic_terms, hurl_lambda, schedule
 
-from .conftest import tiny
+from .conftest import bound, tiny
 from .test_td3 import _batch
 
 
@@ -36,8 +36,9 @@ def test_lambda_schedule_by_hand():
   assert per_epoch[-1] == pytest.approx(1.0, abs=1e-6) and lam(1000) == pytest.approx(1.0)
   # The config's schedule: (80 - 20) / 20 = 3 training epochs of 20 updates, ls_rate 1.
   config = tiny(shaping="hurl", prior="p", hurl_lambda0=0.5)
+  assert schedule(config) == (0.5, 20, 3.0)
   for u in (0, 20, 40, 59):
-    got = float(hurl_lambda_of(config, jnp.int32(u)))
+    got = float(hurl_lambda(jnp.int32(u), *schedule(config)))
     np.testing.assert_allclose(got, _lambda_by_hand(u, 0.5, 20, 3), rtol=1e-6)
 
 
@@ -59,20 +60,25 @@ def _targets(nets, seed):
 
 
 def _hurl_agent(make, config, nets):
-  """The agent with h = V of the frozen prior's networks (what ``load_prior`` fills in)."""
-  value = make(config, nets, get_potential("base")).value
-  return make(config, nets, get_potential("hurl")._replace(phi=value)), value
+  """The agent, and ``update(state, batch, prior, key, update_actor)`` with h = V of the
+  frozen prior's networks (what ``load_prior`` supplies with ``--hurl-heuristic critic``)."""
+  agent = make(config, nets)
+
+  def update(state, batch, prior, key, update_actor):
+    return agent.update(state, batch, bound(config, batch, prior, agent.value), key, update_actor)
+
+  return agent, update, agent.value
 
 
 def test_td3_hurl_target_by_hand_and_lambda0_one_is_base_exactly():
   config = tiny(shaping="hurl", prior="p", hidden=(8, 8))
   nets = make_networks(5, 1, config.hidden)
-  agent, value = _hurl_agent(make_td3, config, nets)
+  agent, update, value = _hurl_agent(make_td3, config, nets)
   state = agent.init(jax.random.PRNGKey(0))
   state = state.replace(target_params=_targets(nets, 2), updates=jnp.int32(25))  # epoch 1
   prior = _targets(nets, 4)
   batch, key = _batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2)
-  _, metrics = agent.update(state, batch, prior, key, False)
+  _, metrics = update(state, batch, prior, key, False)
 
   lam = _lambda_by_hand(25, 0.7, 20, 3)
   np.testing.assert_allclose(metrics["hurl_lambda"], lam, rtol=1e-6)
@@ -88,26 +94,27 @@ def test_td3_hurl_target_by_hand_and_lambda0_one_is_base_exactly():
   np.testing.assert_allclose(metrics["critic_loss"], ((q - y) ** 2).mean(axis=1).sum(), rtol=1e-4)
 
   # lam0 = 1: HuRL is the base algorithm, to the bit, actor step included.
-  one, _ = _hurl_agent(
+  _, one, _ = _hurl_agent(
     make_td3, tiny(shaping="hurl", prior="p", hidden=(8, 8), hurl_lambda0=1.0), nets
   )
-  base = make_td3(tiny(shaping="base", hidden=(8, 8)), nets, get_potential("base"))
-  s1, _ = one.update(state, batch, prior, key, True)
-  s0, _ = base.update(state, batch, None, key, True)
+  base_config = tiny(shaping="base", hidden=(8, 8))
+  base = make_td3(base_config, nets)
+  s1, _ = one(state, batch, prior, key, True)
+  s0, _ = base.update(state, batch, bound(base_config, batch), key, True)
   assert all(jax.tree.leaves(jax.tree.map(jnp.array_equal, s1, s0)))
 
 
 def test_d4pg_hurl_target_mean_by_hand():
-  config = tiny(algo="d4pg", policy_freq=1, shaping="hurl", prior="p", hidden=(16, 16))
+  config = tiny(algo="d4pg", shaping="hurl", prior="p", hidden=(16, 16))
   nets = make_networks(5, 1, config.hidden, 1, config.num_atoms)
-  agent, value = _hurl_agent(make_d4pg, config, nets)
+  agent, update, value = _hurl_agent(make_d4pg, config, nets)
   state = agent.init(jax.random.PRNGKey(0))
   state = state.replace(
     target_params=_targets(nets, 2), updates=jnp.int32(25)
   )  # epoch 1 of 3: lam < 1
   prior = _targets(nets, 4)
   batch = _batch(jax.random.PRNGKey(1))
-  _, metrics = agent.update(state, batch, prior, jax.random.PRNGKey(2), False)
+  _, metrics = update(state, batch, prior, jax.random.PRNGKey(2), False)
 
   lam = _lambda_by_hand(25, 0.7, 20, 3)
   assert lam < 0.99

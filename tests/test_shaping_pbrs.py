@@ -1,17 +1,18 @@
-"""Shaping reward (TAP paper Eqs. 5-7) against hand computations."""
+"""PBRS methods (TAP paper Eqs. 5-7): the shaping term against hand computations, the registry."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from tapjax import shaping
 from tapjax.agents import TargetParams
 from tapjax.agents.td3 import make_td3
 from tapjax.envs import Transition
 from tapjax.networks import make_networks
-from tapjax.potentials import get_potential, shaping_reward, zero_phi
+from tapjax.shaping.base import shaping_reward
 
-from .conftest import tiny
+from .conftest import bound, tiny
 
 
 def test_shaping_reward_matches_hand_computation():
@@ -26,16 +27,39 @@ def test_shaping_reward_matches_hand_computation():
   np.testing.assert_allclose(got, [-2.98, 0.5], rtol=1e-6)
 
 
-def test_base_potential_is_exactly_zero():
-  obs = jax.random.normal(jax.random.PRNGKey(0), (7, 5))
-  got = shaping_reward(zero_phi, None, obs, obs + 1.0, jnp.full((7,), 0.99))
-  assert jnp.all(got == 0.0)
-  assert get_potential("base").select(None, None) is None
+def test_base_shaping_is_exactly_zero_and_keeps_the_discount():
+  k = jax.random.split(jax.random.PRNGKey(0), 2)
+  batch = Transition(
+    jax.random.normal(k[0], (7, 5)), jnp.zeros((7, 1)), jnp.ones(7),
+    jnp.full((7,), 0.99).at[3].set(0.0), jax.random.normal(k[1], (7, 5)),
+  )  # fmt: skip
+  shaper = bound(tiny(shaping="base"), batch)
+  assert shaper.value_at == ()
+  got = shaper.apply({}, jnp.int32(0))
+  assert jnp.all(got.shaping_t == 0.0) and got.metrics == {}
+  np.testing.assert_array_equal(got.discount_t, batch.discount_t)
 
 
 def test_unknown_shaping_is_a_clear_error():
   with pytest.raises(ValueError, match="unknown shaping 'nope'; valid: base, tap-self"):
-    get_potential("nope")
+    shaping.get("nope")
+
+
+def test_every_registered_method_builds_and_the_agents_know_none():
+  """One registry: every name builds a Method of that name; the agents' source names none."""
+  from pathlib import Path
+  from types import SimpleNamespace
+
+  prior = SimpleNamespace(phi=lambda p, obs: obs[:, 0])
+  for name, entry in shaping.METHODS.items():
+    config = tiny(shaping=name, prior="p" if entry.needs_prior else None)
+    assert shaping.make_method(config, prior if entry.needs_prior else None).name == name
+  agents = Path(shaping.__file__).parents[1] / "agents"
+  for source in agents.glob("*.py"):
+    text = source.read_text()
+    for name in shaping.METHODS:
+      if name != "base":
+        assert name not in text, f"{source.name} mentions {name}"
 
 
 @pytest.mark.parametrize("tap_critic", ["min", "q1"])
@@ -43,7 +67,7 @@ def test_td3_tap_self_shaping_matches_hand_computation(tap_critic):
   """The fused TAP-Self pass inside the TD3 update gives r' - r = gamma Phi(s') - Phi(s)."""
   config = tiny(tap_critic=tap_critic, hidden=(8, 8))
   nets = make_networks(5, 1, config.hidden)
-  agent = make_td3(config, nets, get_potential("tap-self"))
+  agent = make_td3(config, nets)
   state = agent.init(jax.random.PRNGKey(1))
   # Targets that differ from the online nets, so using the wrong params would show.
   targets = TargetParams(
@@ -55,10 +79,10 @@ def test_td3_tap_self_shaping_matches_hand_computation(tap_critic):
     obs_tm1=jax.random.normal(k[0], (6, 5)),
     a_tm1=jax.random.uniform(k[1], (6, 1), minval=-1, maxval=1),
     r_t=jnp.linspace(0, 1, 6),
-    discount_t=jnp.ones(6),
+    discount_t=jnp.full(6, 0.99),
     obs_t=jax.random.normal(k[2], (6, 5)),
   )
-  _, metrics = agent.update(state, batch, targets, jax.random.PRNGKey(5), False)
+  _, metrics = agent.update(state, batch, bound(config, batch), jax.random.PRNGKey(5), False)
 
   def phi_by_hand(obs):
     q = np.asarray(nets.critic(targets.critic, obs, nets.actor(targets.actor, obs)))
@@ -67,7 +91,5 @@ def test_td3_tap_self_shaping_matches_hand_computation(tap_critic):
   expected = 0.99 * phi_by_hand(batch.obs_t) - phi_by_hand(batch.obs_tm1)
   np.testing.assert_allclose(metrics["shaping_mean"], expected.mean(), rtol=1e-5, atol=1e-6)
   # The generic path (agent.value as phi) agrees with the fused one.
-  generic = shaping_reward(
-    agent.value, targets, batch.obs_tm1, batch.obs_t, 0.99 * batch.discount_t
-  )
+  generic = shaping_reward(agent.value, targets, batch.obs_tm1, batch.obs_t, batch.discount_t)
   np.testing.assert_allclose(generic, expected, rtol=1e-5, atol=1e-6)

@@ -1,0 +1,97 @@
+"""Potential-based shaping (PBRS, Ng et al. 1999) with TAP's potentials, TAP paper Eqs. (5)-(7).
+
+The shaping term is ``discount_t * phi(p, s_t) - phi(p, s_tm1)`` (Eq. 6), added to the
+reward of the critic's target (Eq. 7), computed from the params of the moment of each update:
+
+* ``base``      -- no shaping: the term is exactly zero.
+* ``tap-self``  -- the agent's live target networks: phi(s) = Q'(s, pi'(s)) (Eq. 5), read from
+  the agent's own target pass (``value_at``), which the agent fuses with its bootstrap pass.
+* ``tap-same`` / ``tap-cross`` -- the frozen target networks of another run on the same task /
+  on another task with equal observation and action sizes (Sec. 5): phi is that run's own value
+  function V_prior(s), its params the frozen pytree in the train state (``tapjax.priors``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax.numpy as jnp
+
+from tapjax.errors import TapjaxError
+from tapjax.shaping.base import (
+  Entry,
+  Method,
+  Shaped,
+  ShapingInput,
+  potential_difference,
+  shaping_reward,
+)
+
+
+def make_base(config: Any, prior: Any = None) -> Method:
+  del config, prior
+
+  def apply(state: None, x: ShapingInput) -> Shaped:
+    del state
+    return Shaped(jnp.zeros_like(x.batch.r_t), x.batch.discount_t, {})
+
+  return Method("base", apply)
+
+
+def make_tap_self(config: Any, prior: Any = None) -> Method:
+  del prior
+
+  def apply(state: None, x: ShapingInput) -> Shaped:
+    del state
+    d = x.batch.discount_t
+    return Shaped(potential_difference(d, x.values["obs_t"], x.values["obs_tm1"]), d, {})
+
+  return Method("tap-self", apply, value_at=("obs_t", "obs_tm1"))
+
+
+def make_frozen(config: Any, prior: Any) -> Method:
+  """TAP-Same/Cross: the prior's value function ``prior.phi`` on its frozen params."""
+
+  def init(frozen: Any) -> Any:
+    return frozen  # never updated: the potential's params, one seed's slice
+
+  def apply(frozen: Any, x: ShapingInput) -> Shaped:
+    b, d = x.batch, x.batch.discount_t
+    return Shaped(shaping_reward(prior.phi, frozen, b.obs_tm1, b.obs_t, d), d, {})
+
+  return Method(config.shaping, apply, init=init)
+
+
+def check_same_task(config: Any, prior: Any) -> None:
+  if prior.task != config.task:
+    raise TapjaxError(
+      f"--shaping tap-same needs a prior on the same task, but --prior {config.prior} is a "
+      f"{prior.task} run and this run is {config.task}; use --shaping tap-cross"
+    )
+
+
+def check_other_task(config: Any, prior: Any) -> None:
+  if prior.task == config.task:
+    raise TapjaxError(
+      f"--shaping tap-cross needs a prior from another task, but --prior {config.prior} is "
+      f"also a {config.task} run; use --shaping tap-same"
+    )
+
+
+BASE = Entry(make_base, summary="no shaping")
+TAP_SELF = Entry(
+  make_tap_self,
+  summary="live target networks as potential, Q'(s, pi'(s)) (paper Eq. 5)",
+)
+TAP_SAME = Entry(
+  make_frozen,
+  needs_prior=True,
+  check_prior=check_same_task,
+  summary="frozen target networks of the --prior run on the same task",
+)
+TAP_CROSS = Entry(
+  make_frozen,
+  needs_prior=True,
+  check_prior=check_other_task,
+  summary="frozen target networks of the --prior run on another task",
+)
