@@ -1,13 +1,21 @@
-"""Orbax checkpoints of the complete train state (atomic writes, keep the last K).
+"""Orbax checkpoints of the complete train state (atomic writes, keep the last K), keyed by name.
 
-The train state is saved as a flat ``{index: array}`` dict of its non-empty leaves: MJX's
-``Data`` holds zero-size arrays, which orbax refuses to write, and a flat layout lets a
-restore compare every leaf's shape with the expected state and say which one differs.
+Every non-empty leaf is saved under its tree path (``jax.tree_util.keystr``, e.g.
+``.agent.critic_params['params']['Dense_0']['kernel']``); MJX's ``Data`` holds zero-size
+arrays, which orbax refuses to write and which carry nothing. A restore matches leaves by path
+and checks each one's shape and dtype before any data is read, and names every path that is
+missing, unexpected or different: positions change when code changes, names survive it.
+
+Checkpoints written before this (keyed by leaf index, ``00000``, ``00001``, ...) still restore:
+their index is the leaf's position in the state's flattened tree, which the fields renamed
+since (``TrainState.prior`` -> ``shaping``, the replay column ``g_tm1`` -> ``extras``) kept,
+and each leaf's shape and dtype are checked the same way.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -17,28 +25,22 @@ import orbax.checkpoint as ocp
 
 from tapjax.errors import TapjaxError
 
+BUFFERS = ".replay"  # path prefix of the replay buffer leaves in a TrainState
+_INDEX_KEY = re.compile(r"\d{5}")  # the keys of index-keyed (older) checkpoints
+
 
 def _manager(directory: Path, keep: int | None = None) -> ocp.CheckpointManager:
   options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
   return ocp.CheckpointManager(Path(directory).absolute(), options=options)
 
 
-def _flat(state: Any) -> tuple[list[Any], list[str]]:
-  leaves_with_paths = jax.tree_util.tree_flatten_with_path(state)[0]
-  return [leaf for _, leaf in leaves_with_paths], [
-    jax.tree_util.keystr(p) for p, _ in leaves_with_paths
-  ]
+def _named_leaves(state: Any) -> list[tuple[str, Any]]:
+  """(path, leaf) for every leaf of ``state``, zero-size ones included, in tree order."""
+  return [(jax.tree_util.keystr(p), x) for p, x in jax.tree_util.tree_flatten_with_path(state)[0]]
 
 
-BUFFERS = ".replay"  # path prefix of the replay buffer leaves in a TrainState
-
-
-def _payload(leaves: list[Any], paths: list[str] | None = None, skip: str | None = None):
-  return {
-    f"{i:05d}": leaf
-    for i, leaf in enumerate(leaves)
-    if math.prod(np.shape(leaf)) > 0 and not (skip and paths[i].startswith(skip))
-  }
+def _saved(name: str, leaf: Any, buffers: bool = True) -> bool:
+  return math.prod(np.shape(leaf)) > 0 and (buffers or not name.startswith(BUFFERS))
 
 
 def save(
@@ -47,10 +49,9 @@ def save(
   """Saves ``state`` as checkpoint ``step`` (keeping the last ``keep``, None: all); orbax
   writes to a temp dir and renames it, so a crash mid-write leaves the last good one.
   ``buffers=False`` leaves out the replay buffers of a TrainState."""
-  leaves, paths = _flat(state)
+  payload = {name: leaf for name, leaf in _named_leaves(state) if _saved(name, leaf, buffers)}
   mngr = _manager(directory, keep)
   try:
-    payload = _payload(leaves, paths, None if buffers else BUFFERS)
     mngr.save(step, args=ocp.args.StandardSave(payload))
     mngr.wait_until_finished()
   except OSError as e:
@@ -69,51 +70,91 @@ def steps(directory: Path) -> list[int]:
     mngr.close()
 
 
-def _check_layout(
-  item_dir: Path, step: int, abstract: dict, paths: list[str], without_buffers: bool
-) -> set[str]:
-  """Compares stored leaf shapes with the expected ones before orbax reads any data; returns
-  the names of the stored leaves."""
+def _stored_layout(item_dir: Path, step: int) -> dict[str, Any]:
+  """The stored leaves' metadata (shape, dtype) by key, read before any data."""
   if not item_dir.exists():
     raise TapjaxError(f"checkpoint {step} is missing or incomplete: no {item_dir}")
   meta = ocp.StandardCheckpointer().metadata(item_dir.absolute())  # orbax needs absolute paths
   tree = getattr(meta, "item_metadata", meta)
   if tree is None:
     raise TapjaxError(f"checkpoint {step} in {item_dir.parent.parent} has no readable metadata")
-  stored = dict(tree)
-  missing = [n for n in abstract if n not in stored]
-  if missing and all(paths[int(n)].startswith(BUFFERS) for n in missing):
+  return dict(tree)
+
+
+def _listed(names: list[str], limit: int = 4) -> str:
+  more = f" and {len(names) - limit} more" if len(names) > limit else ""
+  return ", ".join(names[:limit]) + more
+
+
+def _describe(leaf: Any) -> str:
+  return f"{tuple(leaf.shape)} {np.dtype(leaf.dtype).name}"
+
+
+def _check_layout(
+  where: str, step: int, stored: dict[str, Any], expected: dict[str, Any], without_buffers: bool
+) -> list[str]:
+  """Compares the stored leaves (by path) with the expected ones; returns the paths to read.
+  A checkpoint without replay buffers restores only with ``without_buffers``."""
+  missing = [n for n in expected if n not in stored]
+  if missing and all(n.startswith(BUFFERS) for n in missing):
     if not without_buffers:
       raise TapjaxError(
-        f"checkpoint {step} in {item_dir.parent.parent} holds no replay buffers (saved with "
+        f"checkpoint {step} in {where} holds no replay buffers (saved with "
         "--no-checkpoint-buffers); pass --resume-without-buffers to continue with empty "
         "buffers: the stored transitions are lost, the run refills them with --start-steps "
         "steps of uniformly random actions (counted as steps) before it updates again, and it "
         "no longer matches an uninterrupted run"
       )
-    abstract = {n: v for n, v in abstract.items() if n in stored}
-  for name in sorted(set(stored) | set(abstract)):
-    have = tuple(stored[name].shape) if name in stored else None
-    want = tuple(abstract[name].shape) if name in abstract else None
-    if have != want:
-      where = paths[int(name)] if int(name) < len(paths) else f"leaf {name}"
-      raise TapjaxError(
-        f"checkpoint {step} in {item_dir.parent.parent} does not match this run: {where} has "
-        f"shape {have}, expected {want} (different config, seeds or task?)"
-      )
-  return set(stored)
+    missing = []
+  unexpected = [n for n in stored if n not in expected]
+  differ = [
+    f"{n} is {_describe(stored[n])}, expected {_describe(expected[n])}"
+    for n in expected
+    if n in stored
+    and (
+      tuple(stored[n].shape) != tuple(expected[n].shape)
+      or np.dtype(stored[n].dtype) != np.dtype(expected[n].dtype)
+    )
+  ]
+  problems = []
+  if missing:
+    problems.append(f"missing {_listed(missing)}")
+  if unexpected:
+    problems.append(f"unexpected {_listed(unexpected)}")
+  if differ:
+    problems.append(_listed(differ, 2))
+  if problems:
+    raise TapjaxError(
+      f"checkpoint {step} in {where} does not match this run: {'; '.join(problems)} "
+      "(different config, seeds or task?)"
+    )
+  return [n for n in expected if n in stored]
 
 
 def restore(directory: Path, step: int, like: Any, without_buffers: bool = False) -> Any:
-  """Restores checkpoint ``step`` into the structure (and shapes) of ``like``. With
-  ``without_buffers``, a checkpoint saved without replay buffers restores with ``like``'s."""
-  leaves, paths = _flat(like)
-  abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _payload(leaves))
+  """Restores checkpoint ``step`` into the structure (shapes, dtypes) of ``like``, leaf by
+  path. With ``without_buffers``, a checkpoint saved without replay buffers restores with
+  ``like``'s. Index-keyed checkpoints (written before paths) restore by leaf position."""
+  named = _named_leaves(like)
+  item_dir = Path(directory) / str(step) / "default"
   mngr = _manager(directory)
   try:
-    item_dir = Path(directory) / str(step) / "default"
-    stored = _check_layout(item_dir, step, abstract, paths, without_buffers)
-    abstract = {n: v for n, v in abstract.items() if n in stored}
+    stored = _stored_layout(item_dir, step)
+    legacy = bool(stored) and all(_INDEX_KEY.fullmatch(k) for k in stored)
+    # The key each expected leaf is stored under: its path, or (legacy) its position.
+    key_of = {
+      name: f"{i:05d}" if legacy else name
+      for i, (name, leaf) in enumerate(named)
+      if _saved(name, leaf)
+    }
+    by_path = {key_of[n]: n for n in key_of}
+    if legacy:  # report unknown positions as such
+      stored = {by_path.get(k, f"leaf {k}"): v for k, v in stored.items()}
+    expected = {
+      name: ocp.utils.to_shape_dtype_struct(leaf) for name, leaf in named if name in key_of
+    }
+    read = _check_layout(str(directory), step, stored, expected, without_buffers)
+    abstract = {key_of[n]: expected[n] for n in read}
     restored = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
   except TapjaxError:
     raise
@@ -124,8 +165,8 @@ def restore(directory: Path, step: int, like: Any, without_buffers: bool = False
     ) from e
   finally:
     mngr.close()
-  new_leaves = [restored.get(f"{i:05d}", leaf) for i, leaf in enumerate(leaves)]
-  return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(like), new_leaves)
+  leaves = [restored[key_of[n]] if n in key_of and key_of[n] in restored else x for n, x in named]
+  return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(like), leaves)
 
 
 def restore_latest(directory: Path, like: Any, without_buffers: bool = False) -> tuple[Any, int]:

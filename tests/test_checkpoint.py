@@ -49,3 +49,71 @@ def test_missing_and_mismatched_checkpoints_are_clear_errors(tiny_compiled, tmp_
   other = tiny_compiled.init(np.array([0, 1], np.int32))  # 2 seeds: every shape differs
   with pytest.raises(TapjaxError, match="does not match this run"):
     checkpoint.restore(Path("ckpt"), 20, other)
+
+
+LEGACY = Path(__file__).parent / "fixtures" / "legacy_checkpoints"
+# Fields renamed since the index-keyed checkpoints were written (their positions did not move).
+RENAMED = {".prior": ".shaping", ".replay.g_tm1": ".replay.extras['g_tm1']"}
+
+
+@pytest.mark.parametrize("shaping", ["tap-self", "dpbrs"])
+def test_index_keyed_checkpoint_of_older_code_restores_every_leaf(shaping):
+  """Checkpoints written before path keys (``make_fixture.py``, by the code of commit 857f5e3:
+  2 chunks of a 1-seed tiny run) restore into today's train state, every leaf equal to the
+  one saved beside it by its path of then."""
+  import json
+
+  from tapjax.config import TrainConfig, resolve
+  from tapjax.train import compile_trainer, make_trainer
+
+  run_dir = LEGACY / shaping
+  config = resolve(TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text())))
+  like = compile_trainer(make_trainer(config)).init(np.array([0], np.int32))
+  restored = checkpoint.restore(run_dir / "checkpoints", 40, like)
+  saved = np.load(run_dir / "leaves.npz")
+  paths = {}
+  for path, leaf in jax.tree_util.tree_flatten_with_path(restored)[0]:
+    paths[jax.tree_util.keystr(path)] = leaf
+  old_names = set()
+  for old in saved.files:
+    new = next((old.replace(a, b, 1) for a, b in RENAMED.items() if old.startswith(a)), old)
+    old_names.add(new)
+    np.testing.assert_array_equal(np.asarray(paths[new]), saved[old], err_msg=new)
+    assert np.asarray(paths[new]).dtype == saved[old].dtype, new
+  assert old_names == set(paths)  # every leaf of today's state was in the old checkpoint
+  assert int(restored.step[0]) == 40 and int(restored.replay.size[0]) == 40
+  if shaping == "dpbrs":  # the running range and the return column came back by position
+    assert np.isfinite(restored.shaping).all() and restored.replay.extras["g_tm1"].any()
+
+
+def test_leaves_are_matched_by_name_not_position(tmp_path):
+  """Fields reordered in the code restore into their own names; a missing, unexpected or
+  re-typed leaf is refused, naming its path."""
+  import jax.numpy as jnp
+  from flax import struct
+
+  @struct.dataclass
+  class Then:
+    seed: jax.Array
+    step: jax.Array
+    nan_resets: jax.Array
+
+  @struct.dataclass
+  class Now:  # the same fields in another order
+    step: jax.Array
+    nan_resets: jax.Array
+    seed: jax.Array
+
+  i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+  checkpoint.save(tmp_path / "c", 1, Then(seed=i32(7), step=i32(1000), nan_resets=i32(3)))
+  got = checkpoint.restore(tmp_path / "c", 1, Now(step=i32(0), nan_resets=i32(0), seed=i32(0)))
+  assert (int(got.seed), int(got.step), int(got.nan_resets)) == (7, 1000, 3)
+
+  like = {"a": i32(0), "b": jnp.zeros(3)}
+  checkpoint.save(tmp_path / "d", 1, like)
+  with pytest.raises(TapjaxError, match=r"missing \['c'\]; unexpected \['b'\]"):
+    checkpoint.restore(tmp_path / "d", 1, {"a": i32(0), "c": jnp.zeros(3)})
+  with pytest.raises(TapjaxError, match=r"\['b'\] is \(3,\) float32, expected \(3,\) int32"):
+    checkpoint.restore(tmp_path / "d", 1, {"a": i32(0), "b": jnp.zeros(3, jnp.int32)})
+  with pytest.raises(TapjaxError, match=r"\['a'\] is \(\) int32, expected \(2,\) int32"):
+    checkpoint.restore(tmp_path / "d", 1, {"a": jnp.zeros(2, jnp.int32), "b": jnp.zeros(3)})
