@@ -55,6 +55,9 @@ class TrainConfig:
   noise_clip: float = 0.5
   policy_freq: int = 0
   """Actor and target updates every this many critic updates; 0: the algo's own (TD3 2, D4PG 1)."""
+  shaping_scale: float = 1.0
+  """PBRS methods (tap-self, tap-same, tap-cross, dpbrs): the shaping term times this scale eta
+  (BSRS's eta; 1: the paper's TAP; 0: Base's targets); no effect on base, refused for hurl."""
   tap_critic: str = "min"
   """Target critic in TAP's potential: min (of the twins, as TD3's own target) or q1."""
   v_min: float = -100.0

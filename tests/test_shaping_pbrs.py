@@ -93,3 +93,66 @@ def test_td3_tap_self_shaping_matches_hand_computation(tap_critic):
   # The generic path (agent.value as phi) agrees with the fused one.
   generic = shaping_reward(agent.value, targets, batch.obs_tm1, batch.obs_t, batch.discount_t)
   np.testing.assert_allclose(generic, expected, rtol=1e-5, atol=1e-6)
+
+
+def _update_with(shaping, scale):
+  """One TD3 update (actor step included) of a fixed state on a fixed batch, and its metrics."""
+  from types import SimpleNamespace
+
+  from tapjax import shaping as shaping_lib
+
+  prior_dir = "p" if shaping == "tap-same" else None
+  config = tiny(shaping=shaping, shaping_scale=scale, hidden=(8, 8), prior=prior_dir)
+  nets = make_networks(5, 1, config.hidden)
+  agent = make_td3(config, nets)
+  state = agent.init(jax.random.PRNGKey(1))
+  prior = TargetParams(
+    nets.actor_init(jax.random.PRNGKey(2)), nets.critic_init(jax.random.PRNGKey(3))
+  )
+  k = jax.random.split(jax.random.PRNGKey(4), 3)
+  batch = Transition(
+    jax.random.normal(k[0], (6, 5)), jax.random.uniform(k[1], (6, 1), minval=-1, maxval=1),
+    jnp.linspace(0, 1, 6), jnp.full(6, 0.99), jax.random.normal(k[2], (6, 5)),
+    {"g_tm1": jnp.linspace(0.0, 50.0, 6)},
+  )  # fmt: skip
+  frozen = {"tap-same": prior, "dpbrs": jnp.array([0.0, 60.0])}.get(shaping)
+  method = shaping_lib.make_method(config, SimpleNamespace(phi=agent.value))
+  shaper = shaping_lib.bind(method, frozen, batch)
+  return agent.update(state, batch, shaper, jax.random.PRNGKey(5), True), shaper
+
+
+@pytest.mark.parametrize("shaping", ["tap-self", "tap-same", "dpbrs"])
+def test_shaping_scale_multiplies_the_term_and_zero_is_base(shaping):
+  """--shaping-scale eta (BSRS's): the term is eta times Eq. (6); at eta = 0 the update is
+  Base's, to the bit for the methods whose potential is a separate pass, and to float
+  rounding for TAP-Self, whose fused target pass is a larger matmul than Base's."""
+  (_, m1), shaper1 = _update_with(shaping, 1.0)
+  (_, m_half), shaper_half = _update_with(shaping, 0.5)
+  values = {}
+  if shaper1.value_at:  # the agent's V' at the asked observations, any fixed numbers will do
+    values = {"obs_t": jnp.arange(6.0), "obs_tm1": jnp.ones(6)}
+  one = shaper1.apply(values, jnp.int32(0)).shaping_t
+  half = shaper_half.apply(values, jnp.int32(0)).shaping_t
+  assert np.abs(np.asarray(one)).max() > 1e-3
+  np.testing.assert_array_equal(half, 0.5 * np.asarray(one))  # exact: a power-of-two scale
+  np.testing.assert_allclose(m_half["shaping_mean"], 0.5 * m1["shaping_mean"], rtol=1e-6)
+
+  (zero_state, m0), _ = _update_with(shaping, 0.0)
+  (base_state, mb), _ = _update_with("base", 1.0)
+  assert float(m0["shaping_mean"]) == 0.0
+  if shaping == "tap-self":
+    diff = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), zero_state, base_state)
+    assert max(jax.tree.leaves(diff)) < 1e-6
+  else:
+    jax.tree.map(np.testing.assert_array_equal, zero_state, base_state)
+
+
+def test_shaping_scale_is_validated():
+  from tapjax.config import validate
+  from tapjax.errors import TapjaxError
+
+  with pytest.raises(TapjaxError, match="--shaping-scale must be a finite number, got inf"):
+    validate(tiny(shaping="tap-self", shaping_scale=float("inf")))
+  with pytest.raises(TapjaxError, match="HuRL is not PBRS"):
+    validate(tiny(shaping="hurl", prior="p", shaping_scale=0.5))
+  validate(tiny(shaping="dpbrs", shaping_scale=2.0))

@@ -103,13 +103,13 @@ def bind(method: Method, state: Any, batch: Transition) -> Shaper:
 
 
 def potential_difference(
-  discount_t: chex.Array, phi_t: chex.Array, phi_tm1: chex.Array
+  discount_t: chex.Array, phi_t: chex.Array, phi_tm1: chex.Array, scale: float = 1.0
 ) -> chex.Array:
-  """PBRS, TAP paper Eq. (6): ``discount_t * phi(s_t) - phi(s_tm1)``, a target (gradients
-  stopped). ``discount_t`` includes gamma and is 0 at a true terminal, where the next
-  potential is zero. Shapes: [B] -> [B]."""
+  """PBRS, TAP paper Eq. (6): ``scale * (discount_t * phi(s_t) - phi(s_tm1))``, a target
+  (gradients stopped). ``discount_t`` includes gamma and is 0 at a true terminal, where the
+  next potential is zero; ``scale`` is BSRS's eta (1: the paper's). Shapes: [B] -> [B]."""
   chex.assert_equal_shape([discount_t, phi_t, phi_tm1])
-  return jax.lax.stop_gradient(discount_t * phi_t - phi_tm1)
+  return jax.lax.stop_gradient(scale * (discount_t * phi_t - phi_tm1))
 
 
 def shaping_reward(
@@ -118,6 +118,7 @@ def shaping_reward(
   obs_tm1: chex.Array,
   obs_t: chex.Array,
   discount_t: chex.Array,
+  scale: float = 1.0,
 ) -> chex.Array:
   """Eq. (6) with a potential function ``phi(params, obs [B', obs_dim]) -> [B']``, both
   potentials from one batched pass over ``[obs_tm1; obs_t]``.
@@ -128,7 +129,7 @@ def shaping_reward(
   batch = obs_tm1.shape[0]
   both = phi(params, jnp.concatenate([obs_tm1, obs_t], axis=0))
   chex.assert_shape(both, (2 * batch,))
-  return potential_difference(discount_t, both[batch:], both[:batch])
+  return potential_difference(discount_t, both[batch:], both[:batch], scale)
 
 
 def no_checks(config: Any, *args: Any) -> None:

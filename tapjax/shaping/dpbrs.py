@@ -21,6 +21,7 @@ import jax.numpy as jnp
 
 from tapjax.errors import TapjaxError
 from tapjax.shaping.base import Column, Entry, Method, Shaped, ShapingInput
+from tapjax.shaping.pbrs import validate_scale
 
 RETURN_SO_FAR = "g_tm1"  # the replay column: the episode's return before each row's step
 
@@ -69,7 +70,8 @@ def returns_range_update(
 
 
 def make(config: Any, prior: Any = None) -> Method:
-  del config, prior
+  del prior
+  eta = config.shaping_scale
 
   def init(frozen: Any) -> chex.Array:
     del frozen
@@ -82,9 +84,8 @@ def make(config: Any, prior: Any = None) -> Method:
   def apply(returns_range: chex.Array, x: ShapingInput) -> Shaped:
     b = x.batch
     g_tm1 = b.extras[RETURN_SO_FAR]
-    return Shaped(
-      episodic_shaping(dpbrs_phi, returns_range, g_tm1, b.r_t, b.discount_t), b.discount_t, {}
-    )
+    shaping_t = eta * episodic_shaping(dpbrs_phi, returns_range, g_tm1, b.r_t, b.discount_t)
+    return Shaped(shaping_t, b.discount_t, {})
 
   return Method(
     "dpbrs",
@@ -98,6 +99,7 @@ def make(config: Any, prior: Any = None) -> Method:
 
 
 def validate(config: Any) -> None:
+  validate_scale(config)
   if config.n_step != 1:
     raise TapjaxError(
       f"--shaping {config.shaping} supports --n-step 1 only (its potential needs the return "

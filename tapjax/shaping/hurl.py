@@ -88,6 +88,11 @@ def validate(config: Any) -> None:
     value = getattr(config, name)
     if not isinstance(value, int) or value <= 0:
       raise TapjaxError(f"--{name.replace('_', '-')} must be a positive integer, got {value!r}")
+  if config.shaping_scale != 1.0:
+    raise TapjaxError(
+      f"--shaping-scale scales PBRS methods (tap-self, tap-same, tap-cross, dpbrs); HuRL is not "
+      f"PBRS and has --hurl-lambda0 instead, got --shaping-scale {config.shaping_scale}"
+    )
   if config.n_step != 1:
     raise TapjaxError(
       f"--shaping {config.shaping} supports --n-step 1 only (HuRL's discount changes every "

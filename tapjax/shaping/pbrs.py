@@ -1,7 +1,8 @@
 """Potential-based shaping (PBRS, Ng et al. 1999) with TAP's potentials, TAP paper Eqs. (5)-(7).
 
-The shaping term is ``discount_t * phi(p, s_t) - phi(p, s_tm1)`` (Eq. 6), added to the
-reward of the critic's target (Eq. 7), computed from the params of the moment of each update:
+The shaping term is ``eta * (discount_t * phi(p, s_t) - phi(p, s_tm1))`` (Eq. 6 at eta = 1),
+added to the reward of the critic's target (Eq. 7), computed from the params of the moment of
+each update:
 
 * ``base``      -- no shaping: the term is exactly zero.
 * ``tap-self``  -- the agent's live target networks: phi(s) = Q'(s, pi'(s)) (Eq. 5), read from
@@ -9,10 +10,15 @@ reward of the critic's target (Eq. 7), computed from the params of the moment of
 * ``tap-same`` / ``tap-cross`` -- the frozen target networks of another run on the same task /
   on another task with equal observation and action sizes (Sec. 5): phi is that run's own value
   function V_prior(s), its params the frozen pytree in the train state (``tapjax.priors``).
+
+``eta`` is ``--shaping-scale`` (default 1, the paper's TAP; 0 is Base). TAP-Self with a free eta
+is BSRS (Adamczyk et al., AAAI 2025, "Bootstrapped Reward Shaping"), which shapes with the
+agent's own value estimate times eta.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import jax.numpy as jnp
@@ -28,6 +34,11 @@ from tapjax.shaping.base import (
 )
 
 
+def validate_scale(config: Any) -> None:
+  if not math.isfinite(config.shaping_scale):
+    raise TapjaxError(f"--shaping-scale must be a finite number, got {config.shaping_scale}")
+
+
 def make_base(config: Any, prior: Any = None) -> Method:
   del config, prior
 
@@ -40,24 +51,26 @@ def make_base(config: Any, prior: Any = None) -> Method:
 
 def make_tap_self(config: Any, prior: Any = None) -> Method:
   del prior
+  eta = config.shaping_scale
 
   def apply(state: None, x: ShapingInput) -> Shaped:
     del state
     d = x.batch.discount_t
-    return Shaped(potential_difference(d, x.values["obs_t"], x.values["obs_tm1"]), d, {})
+    return Shaped(potential_difference(d, x.values["obs_t"], x.values["obs_tm1"], eta), d, {})
 
   return Method("tap-self", apply, value_at=("obs_t", "obs_tm1"))
 
 
 def make_frozen(config: Any, prior: Any) -> Method:
   """TAP-Same/Cross: the prior's value function ``prior.phi`` on its frozen params."""
+  eta = config.shaping_scale
 
   def init(frozen: Any) -> Any:
     return frozen  # never updated: the potential's params, one seed's slice
 
   def apply(frozen: Any, x: ShapingInput) -> Shaped:
     b, d = x.batch, x.batch.discount_t
-    return Shaped(shaping_reward(prior.phi, frozen, b.obs_tm1, b.obs_t, d), d, {})
+    return Shaped(shaping_reward(prior.phi, frozen, b.obs_tm1, b.obs_t, d, eta), d, {})
 
   return Method(config.shaping, apply, init=init)
 
@@ -81,16 +94,19 @@ def check_other_task(config: Any, prior: Any) -> None:
 BASE = Entry(make_base, summary="no shaping")
 TAP_SELF = Entry(
   make_tap_self,
+  validate=validate_scale,
   summary="live target networks as potential, Q'(s, pi'(s)) (paper Eq. 5)",
 )
 TAP_SAME = Entry(
   make_frozen,
+  validate=validate_scale,
   needs_prior=True,
   check_prior=check_same_task,
   summary="frozen target networks of the --prior run on the same task",
 )
 TAP_CROSS = Entry(
   make_frozen,
+  validate=validate_scale,
   needs_prior=True,
   check_prior=check_other_task,
   summary="frozen target networks of the --prior run on another task",
