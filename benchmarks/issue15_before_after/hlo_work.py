@@ -1,8 +1,15 @@
 """The work of the compiled train chunk, machine-noise free: XLA's cost analysis and the optimized
 HLO's instructions (opcode and shape) of ``train_chunk``, for the code at a given root.
 
-    cd /tmp/old && /tmp/oldvenv/bin/python /work/main/benchmarks/issue15_before_after/hlo_work.py /tmp/old before_hlo.json
-    .venv/bin/python benchmarks/issue15_before_after/hlo_work.py . after_hlo.json
+    H=$PWD/benchmarks/issue15_before_after/hlo_work.py
+    (cd /tmp/old && /tmp/oldvenv/bin/python $H /tmp/old /tmp/before_hlo.json)
+    .venv/bin/python $H . /tmp/after_hlo.json
+
+    .venv/bin/python $H compare /tmp/before_hlo.json /tmp/after_hlo.json OUT.json
+
+(the venv and the copy of commit 857f5e3 as in experiments/shaping_redesign_bit_identity);
+``compare`` prints whether each config's cost and instructions are equal and writes a summary
+(costs, counts, a hash of each instruction multiset; ``hlo_work_summary.json`` here).
 
 Humanoid_walk, 10 seeds, 1e6-transition buffers, 100-step chunks (the bench's end-to-end rows),
 TD3 and D4PG x Base and TAP-Self. Only abstract shapes: nothing is allocated.
@@ -13,6 +20,33 @@ import dataclasses
 import json
 import re
 import sys
+
+if sys.argv[1] == "compare":
+  import hashlib
+
+  sides = {
+    side: json.load(open(path))
+    for side, path in zip(("before", "after"), sys.argv[2:4], strict=True)
+  }
+  summary = {}
+  for side, runs in sides.items():
+    summary[side] = {
+      name: {
+        "cost": run["cost"],
+        "instructions": run["instructions"],
+        "distinct opcode+shape": len(run["ops"]),
+        "ops sha256": hashlib.sha256(json.dumps(run["ops"], sort_keys=True).encode()).hexdigest()[
+          :16
+        ],
+      }
+      for name, run in runs.items()
+    }
+  for name, before in sides["before"].items():
+    after = sides["after"][name]
+    same = before["cost"] == after["cost"] and before["ops"] == after["ops"]
+    print(f"{name}: cost and instructions {'identical' if same else 'DIFFER'}", before["cost"])
+  json.dump(summary, open(sys.argv[4], "w"), indent=1)
+  sys.exit()
 
 sys.path.insert(0, sys.argv[1])
 
@@ -29,8 +63,14 @@ for algo in ("td3", "d4pg"):
   for shaping in ("base", "tap-self"):
     config = resolve(
       dataclasses.replace(
-        TrainConfig(task="humanoid_walk", progress=False), algo=algo, shaping=shaping, seeds=10,
-        steps=1_000_000, start_steps=0, chunk_steps=100, buffer_size=1_000_000,
+        TrainConfig(task="humanoid_walk", progress=False),
+        algo=algo,
+        shaping=shaping,
+        seeds=10,
+        steps=1_000_000,
+        start_steps=0,
+        chunk_steps=100,
+        buffer_size=1_000_000,
       )  # fmt: skip
     )
     compiled = compile_trainer(make_trainer(config))
@@ -43,10 +83,11 @@ for algo in ("td3", "d4pg"):
       m = INSTR.match(line)
       if m:
         ops[f"{m.group(2)} {m.group(1)}"] += 1
-    out[f"{algo} {shaping}"] = {
-      "cost": {k: float(v) for k, v in sorted(cost.items()) if k in ("flops", "bytes accessed", "transcendentals")},
+    kept = ("flops", "bytes accessed", "transcendentals")
+    row = out[f"{algo} {shaping}"] = {
+      "cost": {k: float(v) for k, v in sorted(cost.items()) if k in kept},
       "instructions": sum(ops.values()),
       "ops": dict(sorted(ops.items())),
     }
-    print(algo, shaping, out[f"{algo} {shaping}"]["cost"], out[f"{algo} {shaping}"]["instructions"], flush=True)
+    print(algo, shaping, row["cost"], row["instructions"], flush=True)
 json.dump(out, open(sys.argv[2], "w"), indent=1)
