@@ -147,9 +147,9 @@ def restore(directory: Path, step: int, like: Any, without_buffers: bool = False
       for i, (name, leaf) in enumerate(named)
       if _saved(name, leaf)
     }
-    by_path = {key_of[n]: n for n in key_of}
-    if legacy:  # report unknown positions as such
-      stored = {by_path.get(k, f"leaf {k}"): v for k, v in stored.items()}
+    if legacy:  # stored positions by the path they hold today; unknown ones as such
+      path_of = {key: name for name, key in key_of.items()}
+      stored = {path_of.get(k, f"leaf {k}"): v for k, v in stored.items()}
     expected = {
       name: ocp.utils.to_shape_dtype_struct(leaf) for name, leaf in named if name in key_of
     }

@@ -148,14 +148,20 @@ def snapshot_steps(run_dir: Path, max_step: int = 0) -> list[int]:
   return [s for s in saved if max_step == 0 or s <= max_step]
 
 
+def open_prior(config: TrainConfig) -> tuple[Path, TrainConfig, tuple[int, ...]]:
+  """The ``--prior`` run of ``config``: its directory, its config (checked against this run's
+  task and method) and the prior seed of each target seed; nothing is restored yet."""
+  run_dir, prior = prior_config(config)
+  check_compatible(config, prior)
+  return run_dir, prior, seed_map(config.seeds, prior.seeds, config.prior_seed)
+
+
 def load_prior(config: TrainConfig) -> Prior:
   """Restores the frozen prior named by ``config.prior`` for each of ``config.seeds`` seeds:
   the prior run's target networks at ``--prior-step``, evaluated with its own value function.
   Every check runs before anything is compiled. (HuRL-MC fits its heuristic on top of this
   module: ``tapjax.shaping.hurl.load_prior``.)"""
-  run_dir, prior = prior_config(config)
-  check_compatible(config, prior)
-  prior_seeds = seed_map(config.seeds, prior.seeds, config.prior_seed)
+  run_dir, prior, prior_seeds = open_prior(config)
   targets, step = restore_targets(run_dir, prior, config.prior_step)
   index = np.asarray(prior_seeds)
   params = jax.tree.map(lambda x: np.asarray(x)[index], targets)

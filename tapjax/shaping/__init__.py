@@ -29,7 +29,7 @@ def make_method(config, prior=None) -> Method:
   """The method ``config.shaping`` names, built for ``config`` (and its loaded ``prior``)."""
   entry = get(config.shaping)
   if entry.needs_prior and prior is None:
-    raise TapjaxError(f"--shaping {config.shaping} needs a prior (tapjax.priors.load_prior)")
+    raise TapjaxError(f"--shaping {config.shaping} needs a prior (tapjax.shaping.load_prior)")
   return entry.make(config, prior)
 
 

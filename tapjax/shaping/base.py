@@ -145,7 +145,6 @@ class Entry(NamedTuple):
   check_prior: (TrainConfig, the prior run's TrainConfig) -> None; refuses a wrong prior
   load_prior:  (TrainConfig) -> priors.Prior, or None for ``priors.load_prior`` (the prior's
     target networks as they were saved)
-  summary:     one line for ``--help`` and the README table
   """
 
   make: Any
@@ -153,4 +152,3 @@ class Entry(NamedTuple):
   needs_prior: bool = False
   check_prior: Any = no_checks
   load_prior: Any = None
-  summary: str = ""

@@ -107,9 +107,4 @@ def validate(config: Any) -> None:
     )
 
 
-DPBRS = Entry(
-  make,
-  validate=validate,
-  summary="the DPBRS baseline: the episode's return so far, scaled by the range of completed "
-  "returns",
-)
+DPBRS = Entry(make, validate=validate)

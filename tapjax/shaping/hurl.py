@@ -110,9 +110,7 @@ def load_prior(config: Any):
 
   if config.hurl_heuristic == "critic":
     return priors.load_prior(config)
-  run_dir, prior = priors.prior_config(config)
-  priors.check_compatible(config, prior)
-  prior_seeds = priors.seed_map(config.seeds, prior.seeds, config.prior_seed)
+  run_dir, prior, prior_seeds = priors.open_prior(config)
   steps = priors.snapshot_steps(run_dir, config.prior_step)
   if not steps:
     priors.restore_targets(run_dir, prior, config.prior_step)  # raises, listing saved steps
@@ -130,5 +128,4 @@ HURL = Entry(
   validate=validate,
   needs_prior=True,
   load_prior=load_prior,
-  summary="the HuRL baseline: heuristic h from the --prior run (see --hurl-heuristic)",
 )

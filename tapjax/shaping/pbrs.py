@@ -91,23 +91,11 @@ def check_other_task(config: Any, prior: Any) -> None:
     )
 
 
-BASE = Entry(make_base, summary="no shaping")
-TAP_SELF = Entry(
-  make_tap_self,
-  validate=validate_scale,
-  summary="live target networks as potential, Q'(s, pi'(s)) (paper Eq. 5)",
-)
+BASE = Entry(make_base)
+TAP_SELF = Entry(make_tap_self, validate=validate_scale)
 TAP_SAME = Entry(
-  make_frozen,
-  validate=validate_scale,
-  needs_prior=True,
-  check_prior=check_same_task,
-  summary="frozen target networks of the --prior run on the same task",
+  make_frozen, validate=validate_scale, needs_prior=True, check_prior=check_same_task
 )
 TAP_CROSS = Entry(
-  make_frozen,
-  validate=validate_scale,
-  needs_prior=True,
-  check_prior=check_other_task,
-  summary="frozen target networks of the --prior run on another task",
+  make_frozen, validate=validate_scale, needs_prior=True, check_prior=check_other_task
 )
