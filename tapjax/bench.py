@@ -7,7 +7,8 @@ Prints a table and writes ``benchmarks/<task>.json`` and ``benchmarks/<task>.md`
 * physics only: env steps/s of the MJX task with 10 envs (``--full``: also 1 env, and
   Playground's bare ``step`` beside tapjax's env, which also draws a fresh reset state every
   step);
-* update only: TD3 / D4PG updates/s, Base / TAP-Self, 10 seeds (``--full``: and 1), of the
+* update only: TD3 / D4PG updates/s, Base / TAP-Self, float32 / bfloat16 matmuls
+  (``--matmul-dtypes``), 10 seeds (``--full``: and 1), of the
   trainer's own ``update_step`` (sampling, the bound shaping method, the agent's update) on a
   full replay buffer; a method that needs a prior gets ``--prior RUN_DIR``'s or a random
   initialisation of the same networks, and its row says which;
@@ -15,8 +16,10 @@ Prints a table and writes ``benchmarks/<task>.json`` and ``benchmarks/<task>.md`
   every ``policy_freq``), compile time and peak RSS, each in its own process so its RSS is its
   own, with the paper's 1e6-transition buffers;
 * the update's matmul GFLOP/s (``update_flops``: every ``dot_general`` in the jaxpr of that
-  same ``update_step``, so exactly the passes it runs) as a fraction of the large-GEMM rate
-  measured in the same run.
+  same ``update_step``, so exactly the passes it runs) as a fraction of the large-GEMM rate of
+  its own matmul dtype (2048^3, float32 or bfloat16 inputs with float32 accumulation),
+  measured in the same run: the median of one measurement before each section and one at the
+  end, since a single timing swings by half on this machine.
 
 Timings are medians of repeated calls after a warm-up call. Compile time is the ahead-of-time
 lowering and compilation of ``train_chunk`` (done before the buffers are allocated, as ``run``
@@ -27,6 +30,7 @@ persistent compilation cache is off here, so compile times are cold.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
@@ -39,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from tapjax.config import TrainConfig, resolve
+from tapjax.config import MATMUL_DTYPES, TrainConfig, resolve
 
 # ----------------------------------------------------------------------------- FLOP counts
 
@@ -72,7 +76,9 @@ def jaxpr_matmul_flops(jaxpr: Any) -> float:
 def update_flops(trainer: Any, prior_params: Any = None) -> float:
   """Matmul FLOPs of one ``trainer.update_step`` per seed, counted in its jaxpr (so every
   network pass the step really runs, shaping included, and nothing it does not): the actor
-  step amortised over ``policy_freq`` (the mean of a step with and without it)."""
+  step amortised over ``policy_freq`` (the mean of a step with and without it). Count a
+  bfloat16 trainer on its float32 twin: it runs the same matmuls, but its jaxpr also holds
+  gradient matmuls that XLA drops unused (its custom VJP returns both of a layer's)."""
   import jax
 
   from tapjax import replay as replay_lib
@@ -110,13 +116,14 @@ def _median_time(fn, reps: int) -> tuple[float, float]:
   return first, float(np.median(times))
 
 
-def gemm_rate(n: int = 2048, reps: int = 5) -> float:
-  """GFLOP/s of an n x n x n float32 matmul, all cores."""
+def gemm_rate(dtype: str = "float32", n: int = 2048, reps: int = 5) -> float:
+  """GFLOP/s of an n x n x n matmul with ``dtype`` inputs and float32 accumulation and
+  result (as the networks' ``matmul_dtype`` runs them), all cores."""
   import jax
   import jax.numpy as jnp
 
-  x = jax.random.normal(jax.random.PRNGKey(0), (n, n), jnp.float32)
-  f = jax.jit(lambda x: x @ x)
+  x = jax.random.normal(jax.random.PRNGKey(0), (n, n), jnp.float32).astype(dtype)
+  f = jax.jit(lambda x: jax.lax.dot(x, x, preferred_element_type=jnp.float32))
   _, t = _median_time(lambda: f(x).block_until_ready(), reps)
   return 2.0 * n**3 / t / 1e9
 
@@ -237,6 +244,8 @@ def updates(
 
   _, t = _median_time(call, reps)
   per_s = seeds * n / t
+  if config.matmul_dtype != "float32":  # the same matmuls; see update_flops
+    trainer = make_trainer(dataclasses.replace(config, matmul_dtype="float32"), prior)
   flops = update_flops(trainer, prior_params)
   return {"updates_per_s": per_s, "gflop_per_update": flops / 1e9, "gflops": per_s * flops / 1e9}
 
@@ -294,15 +303,33 @@ def _e2e_subprocess(config: TrainConfig, chunks: int, prior_dir: str | None) -> 
   return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def _vs_float32(row: dict[str, Any], rows: list[dict[str, Any]], key: str) -> str:
+  """``row[key]`` over that of its float32 sibling (same algo, shaping, seeds) in ``rows``."""
+  same = ("algo", "shaping", "seeds")
+  for other in rows:
+    if other["matmul_dtype"] == "float32" and all(other[k] == row[k] for k in same):
+      return f"{row[key] / other[key]:.2f}"
+  return "-"
+
+
 def _table(result: dict[str, Any]) -> str:
   r = result
   lines = [
     f"# tapjax bench: {r['task']} (obs {r['obs_dim']}, action {r['action_dim']})",
     "",
     f"Command: `{r['command']}`  ",
-    f"Machine: {r['machine']}; date {r['date']}; large-GEMM rate {r['gemm_gflops']:.1f} GFLOP/s "
-    f"(2048^3 float32 matmul); replay {r['replay_bytes_per_transition']} bytes per transition "
-    f"({r['replay_bytes_per_transition'] * 1e6 / 2**30:.2f} GiB per seed at 1e6).",
+    f"Machine: {r['machine']}; date {r['date']}; replay {r['replay_bytes_per_transition']} "
+    f"bytes per transition ({r['replay_bytes_per_transition'] * 1e6 / 2**30:.2f} GiB per seed "
+    "at 1e6).  ",
+    "Large-GEMM rate (2048^3, float32 accumulation; median of the measurements listed, one "
+    "before each section and one at the end): "
+    + "; ".join(
+      f"{dt} inputs {r['gemm_gflops'][dt]:.1f} GFLOP/s ("
+      + ", ".join(f"{g:.0f}" for g in r["gemm_samples"][dt])
+      + ")"
+      for dt in r["gemm_gflops"]
+    )
+    + ".",
     "",
     "| physics only | envs | env steps/s |",
     "|---|---:|---:|",
@@ -313,23 +340,27 @@ def _table(result: dict[str, Any]) -> str:
       lines.append(f"| Playground step alone | {p['envs']} | {p['playground_step']:.0f} |")
   lines += [
     "",
-    "| update only | seeds | updates/s | GFLOP/update | matmul GFLOP/s | of GEMM rate |",
-    "|---|---:|---:|---:|---:|---:|",
+    "| update only | matmul | seeds | updates/s | x float32 | GFLOP/update | matmul GFLOP/s "
+    "| of its GEMM rate |",
+    "|---|---|---:|---:|---:|---:|---:|---:|",
   ]
   for u in r["updates"]:
     label = f"{u['algo']} {u['shaping']}" + (f" ({u['prior']})" if u.get("prior") else "")
     lines.append(
-      f"| {label} | {u['seeds']} | {u['updates_per_s']:.1f} | "
-      f"{u['gflop_per_update']:.3f} | {u['gflops']:.1f} | {u['gflops'] / r['gemm_gflops']:.2f} |"
+      f"| {label} | {u['matmul_dtype']} | {u['seeds']} | {u['updates_per_s']:.1f} | "
+      f"{_vs_float32(u, r['updates'], 'updates_per_s')} | {u['gflop_per_update']:.3f} | "
+      f"{u['gflops']:.1f} | {u['gflops'] / r['gemm_gflops'][u['matmul_dtype']]:.2f} |"
     )
   lines += [
     "",
-    "| end to end | seeds | seed-steps/s | compile s | init s | peak RSS GiB | buffer |",
-    "|---|---:|---:|---:|---:|---:|---:|",
+    "| end to end | matmul | seeds | seed-steps/s | x float32 | compile s | init s | peak RSS GiB "
+    "| buffer |",
+    "|---|---|---:|---:|---:|---:|---:|---:|---:|",
   ]
   for e in r["end_to_end"]:
     lines.append(
-      f"| {e['algo']} {e['shaping']} | {e['seeds']} | {e['seed_steps_per_s']:.1f} | "
+      f"| {e['algo']} {e['shaping']} | {e['matmul_dtype']} | {e['seeds']} | "
+      f"{e['seed_steps_per_s']:.1f} | {_vs_float32(e, r['end_to_end'], 'seed_steps_per_s')} | "
       f"{e['compile_s']:.1f} | {e['init_s']:.1f} | {e['peak_rss_gib']:.2f} | "
       f"{e['buffer_size']:.0e} |"
     )
@@ -366,11 +397,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
   parser.add_argument("--algos", nargs="+", default=["td3", "d4pg"], help="update-only algos")
   parser.add_argument("--shapings", nargs="+", default=["base", "tap-self"])
   parser.add_argument(
+    "--matmul-dtypes",
+    nargs="+",
+    default=list(MATMUL_DTYPES),
+    choices=MATMUL_DTYPES,
+    help="each update-only and end-to-end row runs in each of these (default: both)",
+  )
+  parser.add_argument(
     "--e2e",
     nargs="+",
     default=None,
-    help="end-to-end runs as algo:shaping:seeds; default td3:base:10 td3:tap-self:10 (--full "
-    "adds td3:base:1 d4pg:base:10 d4pg:tap-self:10)",
+    help="end-to-end runs as algo:shaping:seeds, each in every --matmul-dtypes; default "
+    "td3:base:10 td3:tap-self:10 (--full adds td3:base:1 d4pg:base:10 d4pg:tap-self:10)",
   )
   parser.add_argument("--chunk-steps", type=int, default=100, help="env steps per timed call")
   parser.add_argument("--chunks", type=int, default=2, help="timed calls after the first")
@@ -421,53 +459,68 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
   }
   t_all = time.perf_counter()
   section_s = result["section_s"] = {}
+  gemm_samples = result["gemm_samples"] = {dt: [] for dt in args.matmul_dtypes}
 
-  def lap(name):  # wall seconds of each section, so a slow benchmark says where its time went
-    section_s[name] = round(time.perf_counter() - t_all - sum(section_s.values()), 1)
+  @contextlib.contextmanager
+  def section(name):  # wall seconds of each section, so a slow benchmark says where its time went
+    t0 = time.perf_counter()
+    yield
+    section_s[name] = round(section_s.get(name, 0.0) + time.perf_counter() - t0, 1)
 
-  result["gemm_gflops"] = gemm_rate()
-  lap("gemm")
-  print(f"large GEMM: {result['gemm_gflops']:.1f} GFLOP/s", flush=True)
+  def gemm():  # one sample per dtype before each section and at the end; the table: medians
+    with section("gemm"):
+      for dt, samples in gemm_samples.items():
+        samples.append(gemm_rate(dt))
+    last = {dt: round(v[-1], 1) for dt, v in gemm_samples.items()}
+    print("large GEMM GFLOP/s:", last, flush=True)
 
+  gemm()
   result["physics"] = []
-  for n in args.seeds:
-    p = physics(args.task, n, args.physics_steps, bare=args.full)
-    result["physics"].append({"envs": n, **p})
-    print(f"physics, {n} envs: {p}", flush=True)
-  lap("physics")
+  with section("physics"):
+    for n in args.seeds:
+      p = physics(args.task, n, args.physics_steps, bare=args.full)
+      result["physics"].append({"envs": n, **p})
+      print(f"physics, {n} envs: {p}", flush=True)
 
+  gemm()
   result["updates"] = []
-  for algo in args.algos:
-    for shaping in args.shapings:
-      for n in args.seeds:
-        config = _validated(dataclasses.replace(base, algo=algo, shaping=shaping, seeds=n), args)
-        prior, which = bench_prior(config, args.prior)
-        u = updates(config, n, args.updates, prior=prior)
-        row = {"algo": algo, "shaping": shaping, "seeds": n, **({"prior": which} if which else {})}
-        result["updates"].append({**row, **u})
-        print(f"update {algo} {shaping}, {n} seeds: {u}", flush=True)
-  lap("updates")
+  with section("updates"):
+    for algo in args.algos:
+      for shaping in args.shapings:
+        for n in args.seeds:
+          for dt in args.matmul_dtypes:
+            config = dataclasses.replace(base, algo=algo, shaping=shaping, seeds=n, matmul_dtype=dt)
+            config = _validated(config, args)
+            prior, which = bench_prior(config, args.prior)
+            u = updates(config, n, args.updates, prior=prior)
+            row = {"algo": algo, "shaping": shaping, "seeds": n, "matmul_dtype": dt}
+            result["updates"].append({**row, **({"prior": which} if which else {}), **u})
+            print(f"update {algo} {shaping}, {n} seeds, {dt}: {u}", flush=True)
 
+  gemm()
   result["end_to_end"] = []
-  for spec_ in args.e2e:
-    algo, shaping, n = spec_.split(":")
-    config = dataclasses.replace(
-      base,
-      algo=algo,
-      shaping=shaping,
-      seeds=int(n),
-      steps=max(args.buffer_size, args.chunk_steps),
-      start_steps=0,
-      chunk_steps=args.chunk_steps,
-      buffer_size=args.buffer_size,
-    )
-    config = _validated(config, args)
-    e = _e2e_subprocess(config, args.chunks, args.prior)
-    result["end_to_end"].append(
-      {"algo": algo, "shaping": shaping, "seeds": int(n), "buffer_size": args.buffer_size, **e}
-    )
-    print(f"end to end {algo} {shaping}, {n} seeds: {e}", flush=True)
-  lap("end_to_end")
+  with section("end_to_end"):
+    for spec_ in args.e2e:
+      algo, shaping, n = spec_.split(":")
+      for dt in args.matmul_dtypes:
+        config = dataclasses.replace(
+          base,
+          algo=algo,
+          shaping=shaping,
+          seeds=int(n),
+          steps=max(args.buffer_size, args.chunk_steps),
+          start_steps=0,
+          chunk_steps=args.chunk_steps,
+          buffer_size=args.buffer_size,
+          matmul_dtype=dt,
+        )
+        config = _validated(config, args)
+        e = _e2e_subprocess(config, args.chunks, args.prior)
+        row = {"algo": algo, "shaping": shaping, "seeds": int(n), "matmul_dtype": dt}
+        result["end_to_end"].append({**row, "buffer_size": args.buffer_size, **e})
+        print(f"end to end {algo} {shaping}, {n} seeds, {dt}: {e}", flush=True)
+  gemm()
+  result["gemm_gflops"] = {dt: float(np.median(v)) for dt, v in gemm_samples.items()}
   result["wall_s"] = time.perf_counter() - t_all
 
   out = Path(args.out)

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from typing import Any
+from typing import Any, Literal
 
 from tapjax.errors import TapjaxError
+
+MATMUL_DTYPES = ("float32", "bfloat16")
+"""Input dtypes of the networks' matmuls (``TrainConfig.matmul_dtype``; ``tapjax.networks``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +51,10 @@ class TrainConfig:
   critic_lr: float = 1e-3
   hidden: tuple[int, ...] = (256, 256)
   """Hidden layer widths of actor and critic."""
+  matmul_dtype: Literal["float32", "bfloat16"] = "float32"
+  """Input dtype of every network matmul: float32, or bfloat16 (inputs rounded to bfloat16,
+  accumulated and returned in float32; params, optimiser, targets, losses and the replay stay
+  float32). Fast on CPUs with AMX-BF16 or AVX512-BF16 and on GPUs/TPUs."""
   expl_noise: float = 0.1
   """Std of the Gaussian exploration noise added to actions."""
   policy_noise: float = 0.2
@@ -199,6 +206,10 @@ def validate(config: TrainConfig) -> None:
       raise TapjaxError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(config, name)}")
   if not config.hidden or any(w <= 0 for w in config.hidden):
     raise TapjaxError(f"--hidden must be positive layer widths, got {config.hidden}")
+  if config.matmul_dtype not in MATMUL_DTYPES:
+    raise TapjaxError(
+      f"--matmul-dtype must be one of {', '.join(MATMUL_DTYPES)}, got {config.matmul_dtype!r}"
+    )
   if config.tap_critic not in ("min", "q1"):
     raise TapjaxError(f"--tap-critic must be 'min' or 'q1', got {config.tap_critic!r}")
   if not isinstance(config.num_atoms, int) or config.num_atoms < 2:

@@ -83,13 +83,13 @@ def make_rollout(env, act, episodes: int, noise: float, gamma: float):
   return rollout
 
 
-def value_net(hidden: tuple[int, ...]):
+def value_net(hidden: tuple[int, ...], matmul_dtype: str = "float32"):
   """(init(key, obs_dim) -> MLP params, apply(params, obs [B, obs_dim]) -> [B]). ``apply``
   takes ``{"net": MLP params, "lo": [], "hi": []}`` and clips to [lo, hi]: the range of the
   returns h was fit on. Off the states it saw, an MLP extrapolates freely (on cartpole_balance,
   fit on a balancing policy's states, it gave 57-287 on random-action states whose returns
   average 28; HuRL then drove the critic's values past 500)."""
-  mlp = MLP(tuple(hidden), 1)
+  mlp = MLP(tuple(hidden), 1, matmul_dtype)
 
   def init(key, obs_dim):
     return mlp.init(key, jnp.zeros((1, obs_dim), jnp.float32))["params"]
@@ -100,11 +100,13 @@ def value_net(hidden: tuple[int, ...]):
   return init, apply
 
 
-def make_fit(hidden: tuple[int, ...], steps: int, batch_size: int, lr: float):
+def make_fit(
+  hidden: tuple[int, ...], steps: int, batch_size: int, lr: float, matmul_dtype: str = "float32"
+):
   """``fit(obs [N, d], G [N], weight [N], key) -> (params, final loss)``: Adam on the weighted
   mean squared error, minibatches drawn uniformly from the rows with weight > 0; ``params``
   also hold the range of those rows' returns, which ``apply`` clips to."""
-  init, apply = value_net(hidden)
+  init, apply = value_net(hidden, matmul_dtype)
   mlp_apply = lambda params, obs: apply({"net": params, "lo": -jnp.inf, "hi": jnp.inf}, obs)  # noqa: E731
   opt = optax.adam(lr)
 
@@ -138,7 +140,11 @@ def fit_mc_heuristic(config: Any, env, act, snapshots: Any) -> tuple[Any, Any, n
   [target seeds, snapshots, ...]. Returns (h, params [seeds, ...], final fit loss [seeds])."""
   rollout = make_rollout(env, act, config.hurl_mc_episodes, config.expl_noise, config.gamma)
   fit, apply = make_fit(
-    config.hidden, config.hurl_mc_fit_steps, config.batch_size, config.critic_lr
+    config.hidden,
+    config.hurl_mc_fit_steps,
+    config.batch_size,
+    config.critic_lr,
+    config.matmul_dtype,
   )
 
   def per_seed(actor_snapshots, seed):

@@ -158,14 +158,16 @@ def open_prior(config: TrainConfig) -> tuple[Path, TrainConfig, tuple[int, ...]]
 
 def load_prior(config: TrainConfig) -> Prior:
   """Restores the frozen prior named by ``config.prior`` for each of ``config.seeds`` seeds:
-  the prior run's target networks at ``--prior-step``, evaluated with its own value function.
-  Every check runs before anything is compiled. (HuRL-MC fits its heuristic on top of this
+  the prior run's target networks at ``--prior-step``, evaluated with its own value function
+  (its networks, in this run's ``matmul_dtype``). Every check runs before anything is
+  compiled. (HuRL-MC fits its heuristic on top of this
   module: ``tapjax.shaping.hurl.load_prior``.)"""
   run_dir, prior, prior_seeds = open_prior(config)
   targets, step = restore_targets(run_dir, prior, config.prior_step)
   index = np.asarray(prior_seeds)
   params = jax.tree.map(lambda x: np.asarray(x)[index], targets)
-  return Prior(prior, step, value_function(prior), params, prior_seeds)
+  phi = value_function(dataclasses.replace(prior, matmul_dtype=config.matmul_dtype))
+  return Prior(prior, step, phi, params, prior_seeds)
 
 
 def random_prior(config: TrainConfig, key: int = 0) -> Prior:

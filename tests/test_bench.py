@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from tapjax.bench import bench_prior, main, update_flops
@@ -45,12 +46,19 @@ def test_bench_smoke_writes_json_and_table(tmp_path):
   small = ["--e2e", "td3:base:1", "--chunk-steps", "10", "--chunks", "1", "--buffer-size", "1000"]
   main([*flags, *small, "--updates", "4", "--physics-steps", "5", "--out", str(tmp_path)])
   result = json.loads((tmp_path / "cartpole_balance.json").read_text())
-  assert result["gemm_gflops"] > 0
-  assert result["updates"][0]["updates_per_s"] > 0
-  e2e = result["end_to_end"][0]
-  assert e2e["seed_steps_per_s"] > 0 and e2e["critic_loss_finite"]
+  # One GEMM sample per dtype before each of the 3 sections and one at the end; the median.
+  for dt in ("float32", "bfloat16"):
+    samples = result["gemm_samples"][dt]
+    assert len(samples) == 4 and result["gemm_gflops"][dt] == float(np.median(samples)) > 0
+  assert [u["matmul_dtype"] for u in result["updates"]] == ["float32", "bfloat16"]
+  assert all(u["updates_per_s"] > 0 for u in result["updates"])
+  assert [e["matmul_dtype"] for e in result["end_to_end"]] == ["float32", "bfloat16"]
+  for e2e in result["end_to_end"]:
+    assert e2e["seed_steps_per_s"] > 0 and e2e["critic_loss_finite"]
+  # the bf16 rows' FLOPs are counted on the float32 twin: the same matmuls
+  assert result["updates"][0]["gflop_per_update"] == result["updates"][1]["gflop_per_update"]
   table = (tmp_path / "cartpole_balance.md").read_text()
-  assert "| td3 base | 1 |" in table
+  assert "| td3 base | float32 | 1 |" in table and "| td3 base | bfloat16 | 1 |" in table
   assert set(result["section_s"]) == {"gemm", "physics", "updates", "end_to_end"}
   assert "Benchmark wall time" in table
 
@@ -58,6 +66,7 @@ def test_bench_smoke_writes_json_and_table(tmp_path):
 def test_bench_times_a_prior_method_with_a_random_prior_and_says_so(tmp_path):
   flags = ["--task", "cartpole_balance", "--seeds", "2", "--algos", "td3", "--shapings"]
   small = ["--e2e", "td3:tap-same:2", "--chunk-steps", "10", "--chunks", "1"]
+  small += ["--matmul-dtypes", "float32"]
   main([*flags, "tap-same", *small, "--buffer-size", "1000", "--updates", "4"]
        + ["--physics-steps", "5", "--out", str(tmp_path)])  # fmt: skip
   result = json.loads((tmp_path / "cartpole_balance.json").read_text())
@@ -65,5 +74,6 @@ def test_bench_times_a_prior_method_with_a_random_prior_and_says_so(tmp_path):
   assert row["prior"] == "prior: random init" and row["updates_per_s"] > 0
   assert result["end_to_end"][0]["critic_loss_finite"]
   assert (
-    "| td3 tap-same (prior: random init) | 2 |" in (tmp_path / "cartpole_balance.md").read_text()
+    "| td3 tap-same (prior: random init) | float32 | 2 |"
+    in (tmp_path / "cartpole_balance.md").read_text()
   )

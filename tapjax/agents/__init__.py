@@ -12,7 +12,9 @@ def make_agent_networks(config, obs_dim: int, action_dim: int):
   from tapjax.networks import make_networks
 
   num_critics, critic_out = (1, config.num_atoms) if config.algo == "d4pg" else (2, 1)
-  return make_networks(obs_dim, action_dim, config.hidden, num_critics, critic_out)
+  return make_networks(
+    obs_dim, action_dim, config.hidden, num_critics, critic_out, config.matmul_dtype
+  )
 
 
 def make_agent(config, networks) -> Agent:
