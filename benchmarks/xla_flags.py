@@ -22,9 +22,7 @@ from pathlib import Path
 
 CANDIDATES = [
   "",
-  "--xla_cpu_use_xnnpack=true",
   "--xla_cpu_experimental_xnn_graph_fusion_mode=XNN_GRAPH_FUSION_MODE_GREEDY",
-  "--xla_cpu_prefer_vector_width=128",
   "--xla_cpu_prefer_vector_width=512",
   "--xla_cpu_multi_thread_eigen=false",
   "--xla_cpu_use_onednn=true",

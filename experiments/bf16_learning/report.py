@@ -1,8 +1,9 @@
 """bf16 vs float32 learning, seed by seed: ``python experiments/bf16_learning/report.py``.
 
 Each bf16 run in ``runs/<algo>-<shaping>`` is paired with the committed float32 run it was
-made from (``run.py``: same config, seeds, initial networks and evaluation states). Over the
-evaluations both have (step 0 to the bf16 run's last), per seed:
+made from (``run.py``: same config, seeds, initial networks and evaluation states), seed by
+seed over the bf16 run's seeds. Over the evaluations both have (step 0 to the bf16 run's
+last), per seed:
 
 * AUC: trapezoid mean evaluation return over those steps;
 * final: the return at the last of them.
@@ -34,9 +35,8 @@ HERE = Path(__file__).parent
 RESAMPLES = 10_000
 
 
-def per_seed(rows: list[dict], steps: list[int]) -> np.ndarray:
-  """Returns [seeds, len(steps)] of an evals.csv's rows."""
-  seeds = sorted({int(r["seed"]) for r in rows})
+def per_seed(rows: list[dict], steps: list[int], seeds: list[int]) -> np.ndarray:
+  """Returns [len(seeds), len(steps)] of an evals.csv's rows."""
   table = {(int(r["step"]), int(r["seed"])): r["return"] for r in rows}
   return np.array([[table[(s, seed)] for s in steps] for seed in seeds])
 
@@ -77,12 +77,15 @@ def main() -> None:
       dataclasses.asdict(TrainConfig.from_dict(json.loads((d / "config.json").read_text())))
       for d in (ref_dir, bf16_dir)
     )
-    ignored = ("out", "steps", "potential_every")
+    ignored = ("out", "steps", "seeds", "potential_every")
     differ = sorted(k for k in cfg_b if cfg_a[k] != cfg_b[k] and k not in ignored)
     assert differ == ["matmul_dtype"], f"{bf16_dir.name}: configs differ in {differ}"
     steps = sorted({int(r["step"]) for r in bf16_rows})
     steps = [s for s in steps if s in {int(r["step"]) for r in ref_rows}]
-    a, b = per_seed(ref_rows, steps), per_seed(bf16_rows, steps)
+    if len(steps) < 2:
+      continue  # not yet evaluated after step 0
+    seeds = sorted({int(r["seed"]) for r in bf16_rows})  # seed i is seed i in any seed count
+    a, b = per_seed(ref_rows, steps, seeds), per_seed(bf16_rows, steps, seeds)
     curves.append((bf16_dir.name, steps, a, b))
     for metric, fa, fb in [
       (
