@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from typing import Any, Literal
+from typing import Any
 
 from tapjax.errors import TapjaxError
 
@@ -51,7 +51,7 @@ class TrainConfig:
   critic_lr: float = 1e-3
   hidden: tuple[int, ...] = (256, 256)
   """Hidden layer widths of actor and critic."""
-  matmul_dtype: Literal["float32", "bfloat16"] = "float32"
+  matmul_dtype: str = "float32"
   """Input dtype of every network matmul: float32, or bfloat16 (inputs rounded to bfloat16,
   accumulated and returned in float32; params, optimiser, targets, losses and the replay stay
   float32). Fast on CPUs with AMX-BF16 or AVX512-BF16 and on GPUs/TPUs."""

@@ -66,6 +66,7 @@ BAD = [
   (["--batch-size", "512", "--buffer-size", "256"], "--batch-size 512 is larger than"),
   (["--steps", "1001"], "--steps 1001 must be a multiple of --chunk-steps 1000"),
   (["--gamma", "2"], "--gamma must be in (0, 1], got 2"),
+  (["--matmul-dtype", "float16"], "--matmul-dtype must be one of float32, bfloat16, got"),
   (["--shaping", "tap-same"], "--shaping tap-same needs --prior RUN_DIR"),
   (["--resume", "nowhere"], "--resume nowhere: no config.json there"),
 ]
