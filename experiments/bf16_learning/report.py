@@ -41,6 +41,11 @@ def per_seed(rows: list[dict], steps: list[int], seeds: list[int]) -> np.ndarray
   return np.array([[table[(s, seed)] for s in steps] for seed in seeds])
 
 
+def auc(x: np.ndarray, steps: list[int]) -> np.ndarray:
+  """Per-seed trapezoid mean of [seeds, len(steps)] returns over steps[0]..steps[-1]."""
+  return np.trapezoid(x, steps, axis=1) / (steps[-1] - steps[0])
+
+
 def paired(a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> dict[str, float]:
   """Difference b - a of paired per-seed values: mean, bootstrap 95% CI, Wilcoxon p."""
   d = b - a
@@ -113,6 +118,32 @@ def main() -> None:
       f"{r['bf16_mean']:.1f} | {r['f32_iqm']:.1f} | {r['bf16_iqm']:.1f} | {r['diff']:+.1f} "
       f"[{r['lo']:+.1f}, {r['hi']:+.1f}] | {r['p']:.3f} | {r['p_holm']:.3f} |"
     )
+  # Does TAP-Self's lead over Base hold in both dtypes? (Same seeds: shared initial networks.)
+  by_name = {name: (steps, a, b) for name, steps, a, b in curves}
+  for algo in ("td3", "d4pg"):
+    if f"{algo}-base" not in by_name or f"{algo}-tap-self" not in by_name:
+      continue
+    (s_base, a_base, b_base), (s_tap, a_tap, b_tap) = (
+      by_name[f"{algo}-base"],
+      by_name[f"{algo}-tap-self"],
+    )
+    steps = sorted(set(s_base) & set(s_tap))
+    at_base, at_tap = [s_base.index(s) for s in steps], [s_tap.index(s) for s in steps]
+    tests = []
+    for dt, base_x, tap_x in [("float32", a_base, a_tap), ("bfloat16", b_base, b_tap)]:
+      t = paired(auc(base_x[:, at_base], steps), auc(tap_x[:, at_tap], steps), rng)
+      tests.append((dt, t))
+    lines += [
+      "",
+      f"{algo.upper()} TAP-Self - Base, AUC over 0-{steps[-1]} steps, paired by seed, in each "
+      "dtype (Holm over these two):",
+      "",
+      "| matmul | TAP-Self - Base [95% CI] | Wilcoxon p | Holm p |",
+      "|---|---:|---:|---:|",
+    ]
+    for (dt, t), p_holm in zip(tests, holm([t["p"] for _, t in tests]), strict=True):
+      ci = f"{t['diff']:+.1f} [{t['lo']:+.1f}, {t['hi']:+.1f}]"
+      lines.append(f"| {dt} | {ci} | {t['p']:.4f} | {p_holm:.4f} |")
   (HERE / "results.md").write_text("\n".join(lines) + "\n")
   print("\n".join(lines))
 
