@@ -2,6 +2,7 @@
 gradient, and seed independence in a bf16 run."""
 
 import re
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -84,6 +85,16 @@ def _dot_dtypes(jaxpr, scope: str = "") -> list[tuple[str, str, tuple[int, ...],
   return found
 
 
+def _cpu_has_bf16() -> bool:
+  """Whether this CPU has bf16 matmul instructions (AVX512-BF16 or AMX-BF16), as the machines
+  this project runs on do."""
+  try:
+    flags = Path("/proc/cpuinfo").read_text().split()
+  except OSError:
+    return False
+  return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
 @pytest.mark.parametrize("algo", ["td3", "d4pg"])
 def test_update_step_matmuls_run_in_bf16(algo):
   """In the jaxpr of the trainer's update step (critic, actor, targets, TAP's potential) every
@@ -111,8 +122,8 @@ def test_update_step_matmuls_run_in_bf16(algo):
   assert all(d[:2] == ("float32", "float32") for d in narrow + loss), narrow + loss
   assert bool(loss) == (algo == "d4pg")
 
-  if jax.default_backend() != "cpu":
-    return
+  if jax.default_backend() != "cpu" or not _cpu_has_bf16():
+    return  # which dots XLA keeps in bf16 is a CPU-backend decision (checked where it matters)
   hlo = jax.jit(step).lower(ts, ts.replay, stage, key, key).compile().as_text()
   types = dict(re.findall(r"%(\S+) = (\w+)\[", hlo))  # every value's element type
   types.update(re.findall(r"%?([\w.\-]+): (\w+)\[", hlo))  # fused computations' parameters
