@@ -47,7 +47,7 @@ def _dot_bf16(lhs: chex.Array, rhs: chex.Array, lhs_dim: int, rhs_dim: int) -> c
 def _dense_bf16(x: chex.Array, w: chex.Array) -> chex.Array:
   """``x @ w`` (x [..., in], w [in, out], float32) on bfloat16-rounded inputs, float32
   accumulation and result; the gradient's two matmuls likewise (cotangent rounded to bf16)."""
-  return _dot_bf16(x.astype(jnp.bfloat16), w.astype(jnp.bfloat16), x.ndim - 1, 0)
+  return _dense_bf16_fwd(x, w)[0]
 
 
 def _dense_bf16_fwd(x, w):
