@@ -29,8 +29,17 @@ BUFFERS = ".replay"  # path prefix of the replay buffer leaves in a TrainState
 _INDEX_KEY = re.compile(r"\d{5}")  # the keys of index-keyed (older) checkpoints
 
 
+def _this_process_only() -> ocp.options.MultiprocessingOptions:
+  """Every checkpoint belongs to one process (``tapjax.parallel``: process I writes its own
+  RUN_DIR/process-I), so orbax must not wait for the other processes of a multi-process job."""
+  me = jax.process_index()
+  return ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+
+
 def _manager(directory: Path, keep: int | None = None) -> ocp.CheckpointManager:
-  options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
+  options = ocp.CheckpointManagerOptions(
+    max_to_keep=keep, create=True, multiprocessing_options=_this_process_only()
+  )
   return ocp.CheckpointManager(Path(directory).absolute(), options=options)
 
 
@@ -50,6 +59,8 @@ def save(
   writes to a temp dir and renames it, so a crash mid-write leaves the last good one.
   ``buffers=False`` leaves out the replay buffers of a TrainState."""
   payload = {name: leaf for name, leaf in _named_leaves(state) if _saved(name, leaf, buffers)}
+  if jax.process_count() > 1:  # orbax refuses process-local jax.Arrays in a multi-process job
+    payload = jax.device_get(payload)
   mngr = _manager(directory, keep)
   try:
     mngr.save(step, args=ocp.args.StandardSave(payload))
@@ -74,7 +85,8 @@ def _stored_layout(item_dir: Path, step: int) -> dict[str, Any]:
   """The stored leaves' metadata (shape, dtype) by key, read before any data."""
   if not item_dir.exists():
     raise TapjaxError(f"checkpoint {step} is missing or incomplete: no {item_dir}")
-  meta = ocp.StandardCheckpointer().metadata(item_dir.absolute())  # orbax needs absolute paths
+  checkpointer = ocp.StandardCheckpointer(multiprocessing_options=_this_process_only())
+  meta = checkpointer.metadata(item_dir.absolute())  # orbax needs absolute paths
   tree = getattr(meta, "item_metadata", meta)
   if tree is None:
     raise TapjaxError(f"checkpoint {step} in {item_dir.parent.parent} has no readable metadata")
@@ -155,7 +167,13 @@ def restore(directory: Path, step: int, like: Any, without_buffers: bool = False
     }
     read = _check_layout(str(directory), step, stored, expected, without_buffers)
     abstract = {key_of[n]: expected[n] for n in read}
+    local = jax.process_count() > 1  # read as numpy, placed as ``like``'s below (see save)
+    if local:
+      abstract = {k: np.empty(v.shape, v.dtype) for k, v in abstract.items()}
     restored = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+    if local:
+      sharding = {key_of[n]: leaf.sharding for n, leaf in named if n in key_of}
+      restored = {k: jax.device_put(v, sharding[k]) for k, v in restored.items()}
   except TapjaxError:
     raise
   except Exception as e:  # orbax raises many types; the user needs one line

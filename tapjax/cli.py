@@ -15,8 +15,14 @@ USAGE = """usage: tapjax {train,tasks,maze,bench} ...
 
   tapjax train [--task T --algo A --shaping S --seeds N --steps K --out DIR ...]
                                   train (see `tapjax train --help` for every flag)
-  tapjax train --resume RUN_DIR   continue a run from its last checkpoint
+  tapjax train --sweep critic_lr=1e-3,3e-4 --sweep shaping_scale=0,1 --seeds 10 ...
+                                  a grid x seeds in one process, sharded over --devices N
+  tapjax train --resume RUN_DIR   continue a run from its last checkpoint (any device count)
        [--resume-without-buffers]  also from one saved with --no-checkpoint-buffers
+  tapjax train ... --coordinator HOST:PORT --num-processes P --process-id I
+                                  one of P processes (hosts), each training --seeds / P seeds
+                                  into RUN_DIR/process-I (or JAX_COORDINATOR_ADDRESS,
+                                  JAX_NUM_PROCESSES, JAX_PROCESS_ID; SLURM is detected)
   tapjax tasks                    list tasks with observation/action sizes
   tapjax maze --out DIR           the tabular maze study (paper Fig. 1), see --help
   tapjax bench --task T           throughput benchmark, writes benchmarks/T.{json,md}
@@ -45,6 +51,7 @@ def cmd_train(argv: list[str]) -> None:
   from tapjax.errors import Interrupted, TapjaxError
 
   resume, without_buffers = None, False
+  argv, dist = _take_options(argv, ("--coordinator", "--num-processes", "--process-id"))
   if "--resume-without-buffers" in argv:
     argv = [a for a in argv if a != "--resume-without-buffers"]
     without_buffers = True
@@ -57,6 +64,15 @@ def cmd_train(argv: list[str]) -> None:
     resume = argv[i + 1]
     argv = argv[:i] + argv[i + 2 :]
   try:
+    from tapjax import parallel
+
+    process = parallel.initialize(
+      dist["--coordinator"],
+      None if dist["--num-processes"] is None else _int(dist, "--num-processes"),
+      None if dist["--process-id"] is None else _int(dist, "--process-id"),
+    )
+    if process.count > 1 and resume is not None:  # each process continues its own directory
+      resume = str(Path(resume) / f"process-{process.index}")
     if resume is not None:
       path = Path(resume) / "config.json"
       if not path.exists():
@@ -67,9 +83,9 @@ def cmd_train(argv: list[str]) -> None:
         f.name
         for f in dataclasses.fields(TrainConfig)
         if getattr(config, f.name) != getattr(saved, f.name)
-      } - {"progress"}
+      } - {"progress", "devices"}
       if changed:
-        _fail(f"--resume cannot change {sorted(changed)}; only --progress may differ")
+        _fail(f"--resume cannot change {sorted(changed)}; only --progress and --devices may differ")
       config = dataclasses.replace(config, out=resume)
     else:
       config = tyro.cli(
@@ -79,6 +95,11 @@ def cmd_train(argv: list[str]) -> None:
         description="Train TD3 with TAP shaping, seeds vmapped in one process.",
       )
     import jax
+
+    if process.count > 1 and resume is None:  # this process's seeds, in RUN_DIR/process-I
+      first, share = parallel.process_share(config.seed, config.seeds, process)
+      sub = None if config.out is None else str(Path(config.out) / f"process-{process.index}")
+      config = dataclasses.replace(config, seed=first, seeds=share, out=sub)
 
     from tapjax.train import run
 
@@ -95,6 +116,31 @@ def cmd_train(argv: list[str]) -> None:
     f"final eval return: mean {sum(final) / len(final):.1f} over {len(final)} seeds"
     + (f"; outputs in {result.out}" if result.out else "")
   )
+
+
+def _take_options(argv: list[str], names: tuple[str, ...]) -> tuple[list[str], dict]:
+  """Removes ``NAME VALUE`` (or ``NAME=VALUE``) for each of ``names`` from ``argv``."""
+  found: dict[str, str | None] = dict.fromkeys(names)
+  rest, i = [], 0
+  while i < len(argv):
+    name, eq, value = argv[i].partition("=")
+    if name in names:
+      if not eq:
+        if i + 1 >= len(argv):
+          _fail(f"{name} needs a value")
+        value, i = argv[i + 1], i + 1
+      found[name] = value
+    else:
+      rest.append(argv[i])
+    i += 1
+  return rest, found
+
+
+def _int(found: dict, name: str) -> int:
+  try:
+    return int(found[name])
+  except ValueError:
+    _fail(f"{name} must be an integer, got {found[name]!r}")
 
 
 def cmd_bench(argv: list[str]) -> None:

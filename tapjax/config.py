@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from typing import Any
+from typing import Annotated, Any
+
+import tyro
 
 from tapjax.errors import TapjaxError
 
@@ -29,6 +31,14 @@ class TrainConfig:
   """Number of seeds trained together in one process (vmapped)."""
   seed: int = 0
   """First seed; the run trains seeds seed .. seed+seeds-1."""
+  sweep: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+  """NAME=V1,V2,...: train every value of a hyperparameter in this one process (repeat the
+  flag for a grid: the product; each point trains all --seeds). Sweepable: actor_lr,
+  critic_lr, gamma, tau, expl_noise, policy_noise, noise_clip, shaping_scale, hurl_lambda0.
+  Point g's outputs go to RUN_DIR/NAME=V,... (a run directory of its own)."""
+  devices: int = 0
+  """Shard the members (grid points x seeds) over this many local devices; 0: all local
+  devices, or the most of them that divides the member count. Results do not depend on it."""
   steps: int = 100_000
   """Environment steps per seed."""
   eval_every: int = 10_000
@@ -131,8 +141,9 @@ class TrainConfig:
       raise TapjaxError(f"unknown config fields {sorted(unknown)}; valid: {sorted(fields)}")
     if "compact_replay" not in data:  # saved before the compact layout: two-array buffers
       data = {**data, "compact_replay": False}
-    if "hidden" in data:
-      data = {**data, "hidden": tuple(data["hidden"])}
+    for name in ("hidden", "sweep"):
+      if name in data:
+        data = {**data, name: tuple(data[name])}
     return cls(**data)
 
 
@@ -186,7 +197,14 @@ def validate(config: TrainConfig) -> None:
     value = getattr(config, name)
     if not isinstance(value, int) or value <= 0:
       raise TapjaxError(f"--{name.replace('_', '-')} must be a positive integer, got {value!r}")
-  for name in ("start_steps", "checkpoint_every", "seed", "prior_step", "potential_every"):
+  for name in (
+    "start_steps",
+    "checkpoint_every",
+    "seed",
+    "prior_step",
+    "potential_every",
+    "devices",
+  ):
     if getattr(config, name) < 0:
       raise TapjaxError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(config, name)}")
   if config.batch_size > config.buffer_size:
@@ -242,3 +260,7 @@ def validate(config: TrainConfig) -> None:
         f"--{name.replace('_', '-')} {getattr(config, name)} must be a multiple of "
         f"--chunk-steps {k}"
       )
+  if config.sweep:
+    from tapjax import sweep
+
+    sweep.validate(config)

@@ -80,7 +80,14 @@ def load_playground(task: str) -> Any:
   """Builds the Playground env with ``impl="jax"`` (its Warp default is 20-80x slower on CPU)."""
   from mujoco_playground import dm_control_suite
 
-  return dm_control_suite.load(task_spec(task).playground_name, config_overrides={"impl": "jax"})
+  env = dm_control_suite.load(task_spec(task).playground_name, config_overrides={"impl": "jax"})
+  if jax.process_count() > 1:
+    # MJX's put_model places the model on jax.devices()[0], which in a multi-process job is
+    # process 0's: put it again on this process's own (Playground keeps it in _mjx_model).
+    from mujoco import mjx
+
+    env._mjx_model = mjx.put_model(env.mj_model, impl="jax", device=jax.local_devices()[0])
+  return env
 
 
 class Transition(NamedTuple):

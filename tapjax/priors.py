@@ -69,6 +69,13 @@ def prior_config(config: TrainConfig) -> tuple[Path, TrainConfig]:
     prior = resolve(TrainConfig.from_dict(json.loads(path.read_text())))
   except (json.JSONDecodeError, TypeError) as e:
     raise TapjaxError(f"--prior {run_dir}: config.json is unreadable ({e})") from e
+  if prior.sweep:
+    from tapjax.sweep import points
+
+    raise TapjaxError(
+      f"--prior {run_dir} is a --sweep run; pass one of its grid points, e.g. "
+      f"{run_dir / points(prior)[0].name}"
+    )
   return run_dir, prior
 
 

@@ -20,8 +20,8 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
+from tapjax import parallel, shaping, sweep
 from tapjax import replay as replay_lib
-from tapjax import shaping
 from tapjax.config import TrainConfig, resolve, validate
 from tapjax.errors import Interrupted, TapjaxError
 from tapjax.priors import POTENTIALS_DIR, save_potential
@@ -54,10 +54,27 @@ __all__ = [
 
 class RunResult(NamedTuple):
   config: TrainConfig
-  states: TrainState
-  evals: list[dict[str, Any]]  # rows: step, seed, return, wall_time
+  states: TrainState  # every member's, point-major (``tapjax.sweep``)
+  evals: list[dict[str, Any]]  # rows: step, seed, return, wall_time (a sweep: + its fields)
   metrics: list[dict[str, Any]]
   out: Path | None
+
+
+class _Group(NamedTuple):
+  """A grid point's members and where their outputs go (the run directory itself, or
+  RUN_DIR/NAME=V,... for a point of a sweep)."""
+
+  point: sweep.Point
+  members: slice
+  out: Path | None
+
+
+def _groups(config: TrainConfig, out: Path | None) -> list[_Group]:
+  n = config.seeds
+  return [
+    _Group(p, slice(g * n, (g + 1) * n), None if out is None else out / p.name if p.name else out)
+    for g, p in enumerate(sweep.points(config))
+  ]
 
 
 def _prepare_out(config: TrainConfig) -> Path | None:
@@ -73,6 +90,11 @@ def _prepare_out(config: TrainConfig) -> Path | None:
     shutil.rmtree(out)
   out.mkdir(parents=True, exist_ok=True)
   (out / "config.json").write_text(config.to_json())
+  for group in _groups(config, out):
+    if group.out != out:  # a sweep's point: a run directory of its own (a prior for later runs)
+      group.out.mkdir()
+      point = sweep.point_config(config, group.point, str(group.out))
+      (group.out / "config.json").write_text(point.to_json())
   return out
 
 
@@ -119,15 +141,21 @@ class _StopOnSignal:
     self._old = {}
 
 
-def _interrupt(out, step, states, evals, metrics_rows, config, signum) -> Interrupted:
+def _write_outputs(groups: list[_Group], evals: list, metrics_rows: list) -> None:
+  """Each group's evals.csv and metrics.csv (``evals[g]``, ``metrics_rows[g]``: its rows)."""
+  for group, e, m in zip(groups, evals, metrics_rows, strict=True):
+    _write_csv(group.out / "evals.csv", e)
+    _write_csv(group.out / "metrics.csv", m)
+
+
+def _interrupt(out, groups, step, states, evals, metrics_rows, config, signum) -> Interrupted:
   """Saves everything at ``step`` so ``--resume`` continues exactly, and says how."""
   from tapjax import checkpoint
 
   name = signal.Signals(signum).name
   if out is None:
     return Interrupted(f"stopped by {name} at step {step}; no --out, nothing saved", signum)
-  _write_csv(out / "evals.csv", evals)
-  _write_csv(out / "metrics.csv", metrics_rows)
+  _write_outputs(groups, evals, metrics_rows)
   checkpoint.save(
     out / "checkpoints", step, states, config.keep_checkpoints, config.checkpoint_buffers
   )
@@ -138,24 +166,48 @@ def _interrupt(out, step, states, evals, metrics_rows, config, signum) -> Interr
   )
 
 
-def _nonfinite_error(out, step, bad_seeds) -> TapjaxError:
+def _nonfinite_error(out, step, bad_members) -> TapjaxError:
   from tapjax import checkpoint
 
   saved = checkpoint.steps(out / "checkpoints") if out is not None else []
   last = f"step {saved[-1]} in {out / 'checkpoints'}" if saved else "none saved"
   return TapjaxError(
     f"non-finite loss or params (NaN/inf) at step {step} in seed(s) "
-    f"{', '.join(map(str, bad_seeds.tolist()))}; stopped without saving this state; last good "
+    f"{', '.join(bad_members)}; stopped without saving this state; last good "
     f"checkpoint: {last} (lower the learning rates, or --resume from it)"
   )
 
 
-def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False) -> RunResult:
-  """Trains ``config.seeds`` seeds in one process; writes the run directory if ``config.out``.
+def _member_names(groups: list[_Group], seeds: np.ndarray) -> list[str]:
+  """'3', or '3 of critic_lr=0.001' in a sweep: how errors name a member."""
+  return [
+    f"{seeds[m]}" + (f" of {g.point.name}" if g.point.name else "")
+    for g in groups
+    for m in range(g.members.start, g.members.stop)
+  ]
 
-  ``resume`` continues from the latest checkpoint; ``without_buffers`` accepts one saved with
-  ``checkpoint_buffers=False``: the buffers restart empty and the next ``start_steps`` (at
-  least one chunk) are collected with random actions, without updates, as at a run's start.
+
+def _tile(tree: Any, times: int) -> Any:
+  """A per-seed pytree [seeds, ...] repeated for each grid point: [points * seeds, ...]."""
+  if tree is None or times == 1:
+    return tree
+  return jax.tree.map(lambda x: np.concatenate([np.asarray(x)] * times), tree)
+
+
+def _slice(tree: Any, members: slice) -> Any:
+  return jax.tree.map(lambda x: np.asarray(x)[members], jax.device_get(tree))
+
+
+def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False) -> RunResult:
+  """Trains every member of ``config`` (its ``--sweep`` grid points x ``seeds`` seeds) in one
+  process, sharded over ``config.devices`` local devices; writes the run directory if
+  ``config.out`` (a sweep's points in its subdirectories, the checkpoints of all members at
+  its top).
+
+  ``resume`` continues from the latest checkpoint, on any device count; ``without_buffers``
+  accepts one saved with ``checkpoint_buffers=False``: the buffers restart empty and the next
+  ``start_steps`` (at least one chunk) are collected with random actions, without updates, as
+  at a run's start.
   """
   from tapjax import checkpoint, plotting
 
@@ -163,16 +215,20 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
   validate(config)
   prior = shaping.load_prior(config)
   out = Path(config.out) if resume else _prepare_out(config)
-  seeds = np.arange(config.seed, config.seed + config.seeds, dtype=np.int32)
+  groups = _groups(config, out)
+  seeds = sweep.member_seeds(config)
+  hp = sweep.hparams(config)
+  names = _member_names(groups, seeds)
+  mesh = parallel.make_mesh(config.devices, len(seeds))
   trainer = make_trainer(config, prior)
-  prior_params = None if prior is None else prior.params
+  prior_params = None if prior is None else _tile(prior.params, len(groups))
   saved = checkpoint.steps(out / "checkpoints") if resume else []
   collect = not saved or saved[-1] < config.start_steps or without_buffers
   t_start = time.perf_counter()
-  compiled = precompile(compile_trainer(trainer), seeds, prior_params, collect)
+  compiled = precompile(compile_trainer(trainer, mesh), seeds, prior_params, collect, hp)
   states = compiled.init(seeds, prior_params)
-  evals: list[dict[str, Any]] = []
-  metrics_rows: list[dict[str, Any]] = []
+  evals: list[list[dict[str, Any]]] = [[] for _ in groups]  # per group
+  metrics_rows: list[list[dict[str, Any]]] = [[] for _ in groups]
   wall_offset = 0.0
   step = 0
   refill_until = 0  # random-action collection (no updates) up to here, after a buffer-less resume
@@ -180,23 +236,27 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
     states, step = checkpoint.restore_latest(out / "checkpoints", states, without_buffers)
     if step and int(np.max(jax.device_get(states.replay.size))) == 0:  # buffers were left out
       refill_until = step + max(config.start_steps, config.chunk_steps)
-    evals = [r for r in _read_csv(out / "evals.csv") if r["step"] <= step]
-    metrics_rows = [r for r in _read_csv(out / "metrics.csv") if r["step"] <= step]
-    wall_offset = max([r["wall_time"] for r in evals], default=0.0)
+    evals = [[r for r in _read_csv(g.out / "evals.csv") if r["step"] <= step] for g in groups]
+    metrics_rows = [
+      [r for r in _read_csv(g.out / "metrics.csv") if r["step"] <= step] for g in groups
+    ]
+    wall_offset = max([r["wall_time"] for e in evals for r in e], default=0.0)
 
   def wall():
     return wall_offset + time.perf_counter() - t_start
 
   def do_eval(states, step):
-    returns = np.asarray(jax.device_get(compiled.evaluate(states)))  # [seeds, episodes]
+    returns = np.asarray(jax.device_get(compiled.evaluate(states)))  # [members, episodes]
     w = wall()
-    for s, r in zip(seeds, returns.mean(axis=1), strict=True):
-      evals.append({"step": step, "seed": int(s), "return": float(r), "wall_time": round(w, 2)})
+    for g, group in enumerate(groups):
+      for m in range(group.members.start, group.members.stop):
+        row = {"step": step, "seed": int(seeds[m]), "return": float(returns[m].mean())}
+        evals[g].append(row | {"wall_time": round(w, 2)})
     return float(returns.mean())
 
-  last_eval = do_eval(states, 0) if step == 0 else evals[-1]["return"] if evals else float("nan")
+  last_eval = do_eval(states, 0) if step == 0 else np.mean([e[-1]["return"] for e in evals if e])
   if out is not None:
-    _write_csv(out / "evals.csv", evals)
+    _write_outputs(groups, evals, metrics_rows)
 
   bar = None
   if config.progress:
@@ -207,23 +267,26 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
   stop = _StopOnSignal()
   try:
     while step < config.steps:
-      states, m = advance(compiled, config, states, step, refill_until)
+      states, m = advance(compiled, config, states, step, refill_until, hp)
       step += config.chunk_steps
       m = jax.device_get(m)
       finite = np.asarray(m.pop("finite"))
-      for i, s in enumerate(seeds):
-        metrics_rows.append(
-          {"step": step, "seed": int(s), **{k: float(np.asarray(v)[i]) for k, v in m.items()}}
-        )
+      for g, group in enumerate(groups):
+        for i in range(group.members.start, group.members.stop):
+          row = {k: float(np.asarray(v)[i]) for k, v in m.items()}
+          metrics_rows[g].append({"step": step, "seed": int(seeds[i]), **row})
       if not finite.all():
         if out is not None:
-          _write_csv(out / "metrics.csv", metrics_rows)
-        raise _nonfinite_error(out, step, seeds[~finite])
+          _write_outputs(groups, evals, metrics_rows)
+        raise _nonfinite_error(
+          out, step, [n for n, ok in zip(names, finite, strict=True) if not ok]
+        )
       overflow = np.asarray(jax.device_get(replay_lib.overflowed(states.replay)))
-      if overflow.any():  # [seeds] (a scalar False for the two-array layout)
+      if overflow.any():  # [members] (a scalar False for the two-array layout)
+        lost = ", ".join(n for n, o in zip(names, overflow, strict=True) if o)
         raise TapjaxError(
-          f"replay buffer of seed(s) {', '.join(map(str, seeds[overflow].tolist()))} lost "
-          f"episode boundaries at step {step}: more than {replay_lib.FAULT_SLACK} physics "
+          f"replay buffer of seed(s) {lost} "
+          f"lost episode boundaries at step {step}: more than {replay_lib.FAULT_SLACK} physics "
           "faults within its window; rerun with --no-compact-replay"
         )
       if step % config.eval_every == 0 or step == config.steps:
@@ -231,48 +294,73 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
         if bar is None:
           print(f"step {step}: eval mean {last_eval:.1f}, wall {wall():.0f}s", flush=True)
         if out is not None:
-          _write_csv(out / "evals.csv", evals)
-          _write_csv(out / "metrics.csv", metrics_rows)
+          _write_outputs(groups, evals, metrics_rows)
       if out is not None and config.checkpoint_every and step % config.checkpoint_every == 0:
-        _write_csv(out / "metrics.csv", metrics_rows)
+        _write_outputs(groups, evals, metrics_rows)
         checkpoint.save(
           out / "checkpoints", step, states, config.keep_checkpoints, config.checkpoint_buffers
         )
       if out is not None and config.potential_every and step % config.potential_every == 0:
-        save_potential(out, step, states.agent.target_params)
+        for group in groups:
+          save_potential(group.out, step, _slice(states.agent.target_params, group.members))
       if bar is not None:
         bar.update(config.chunk_steps)
         bar.set_postfix(eval=f"{last_eval:.1f}")
       if stop.signum is not None and step < config.steps:
-        raise _interrupt(out, step, states, evals, metrics_rows, config, stop.signum)
+        raise _interrupt(out, groups, step, states, evals, metrics_rows, config, stop.signum)
   finally:
     stop.restore()
     if bar is not None:
       bar.close()
 
   if out is not None:
-    _write_csv(out / "evals.csv", evals)
-    _write_csv(out / "metrics.csv", metrics_rows)
+    _write_outputs(groups, evals, metrics_rows)
     if step not in checkpoint.steps(out / "checkpoints"):
       checkpoint.save(
         out / "checkpoints", step, states, config.keep_checkpoints, config.checkpoint_buffers
       )
-    if step not in checkpoint.steps(out / POTENTIALS_DIR):
-      save_potential(out, step, states.agent.target_params)
-    plotting.learning_curve(
-      {config.shaping: evals},
-      out / "learning_curve.png",
-      title=f"{config.algo} {config.task}, {config.seeds} seeds",
-    )
-    summary = {
-      "steps": step,
-      "seeds": config.seeds,
-      "wall_time_s": round(wall(), 1),
-      "final_eval_mean": float(np.mean([r["return"] for r in evals if r["step"] == step])),
-    }
-    if prior is not None:  # which prior stage and seeds shaped this run
-      summary |= {"prior_step": prior.step, "prior_seeds": list(prior.prior_seeds)}
-      if prior.fit_loss is not None:  # HuRL-MC: final regression MSE of h per seed
-        summary["heuristic_fit_mse"] = [round(float(x), 6) for x in prior.fit_loss]
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-  return RunResult(config, states, evals, metrics_rows, out)
+    for g, group in enumerate(groups):
+      if step not in checkpoint.steps(group.out / POTENTIALS_DIR):
+        save_potential(group.out, step, _slice(states.agent.target_params, group.members))
+      label = group.point.name or config.shaping
+      plotting.learning_curve(
+        {label: evals[g]},
+        group.out / "learning_curve.png",
+        title=f"{config.algo} {config.task}, {config.seeds} seeds",
+      )
+      summary = {
+        "steps": step,
+        "seeds": config.seeds,
+        "wall_time_s": round(wall(), 1),
+        "final_eval_mean": float(np.mean([r["return"] for r in evals[g] if r["step"] == step])),
+      }
+      if group.point.name:
+        summary = {"sweep_point": group.point.values, **summary}
+      if prior is not None:  # which prior stage and seeds shaped this run
+        summary |= {"prior_step": prior.step, "prior_seeds": list(prior.prior_seeds)}
+        if prior.fit_loss is not None:  # HuRL-MC: final regression MSE of h per seed
+          summary["heuristic_fit_mse"] = [round(float(x), 6) for x in prior.fit_loss]
+      (group.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if len(groups) > 1:  # the sweep's top level: every point on one plot, and an index
+      plotting.learning_curve(
+        {g.point.name: e for g, e in zip(groups, evals, strict=True)},
+        out / "learning_curve.png",
+        title=f"{config.algo} {config.task} {config.shaping}, {config.seeds} seeds per point",
+      )
+      index = {
+        "steps": step,
+        "seeds": config.seeds,
+        "wall_time_s": round(wall(), 1),
+        "points": [
+          {
+            "dir": g.point.name,
+            **g.point.values,
+            "final_eval_mean": float(np.mean([r["return"] for r in e if r["step"] == step])),
+          }
+          for g, e in zip(groups, evals, strict=True)
+        ],
+      }
+      (out / "summary.json").write_text(json.dumps(index, indent=2))
+  rows = [r | g.point.values for g, e in zip(groups, evals, strict=True) for r in e]
+  mrows = [r | g.point.values for g, e in zip(groups, metrics_rows, strict=True) for r in e]
+  return RunResult(config, states, rows, mrows, out)

@@ -1,10 +1,13 @@
 """The pure training functions: K environment steps plus updates per call, seeds on a vmap axis.
 
-``make_trainer`` returns pure functions of one seed's ``TrainState``: ``update_step`` (sample a
-batch, bind the shaping method, update the agent), the chunks that scan over it, and the
-evaluation. ``tapjax.train.run`` drives them from Python (IO, logging, checkpoints, signals);
-``tapjax bench`` times the same ``update_step``. Seed i's computation never reads another
-seed's state, so seed i inside an N-seed run matches seed i trained alone.
+``make_trainer`` returns pure functions of one member's ``TrainState`` (a member is a seed, or a
+seed of one grid point of a ``--sweep``): ``update_step`` (sample a batch, bind the shaping
+method, update the agent), the chunks that scan over it, and the evaluation. The sweepable
+hyperparameters (``tapjax.sweep.SWEEPABLE``) enter every function that uses them as one
+member's traced scalars ``hp``, swept or not. ``tapjax.train.run`` drives them from Python (IO,
+logging, checkpoints, signals); ``tapjax bench`` times the same ``update_step``. A member's
+computation never reads another member's state, so member i of a batch (vmapped, and sharded
+over devices by ``compile_trainer``) matches the same config and seed trained alone.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import numpy as np
 from flax import struct
 
 from tapjax import replay as replay_lib
-from tapjax import shaping
+from tapjax import shaping, sweep
 from tapjax.agents import make_agent, make_agent_networks
 from tapjax.config import TrainConfig, check_resolved
 from tapjax.envs import EnvState, make_env
@@ -53,9 +56,9 @@ class TrainState:
 class Trainer(NamedTuple):
   init: Any  # (seed, frozen prior params or None) -> TrainState
   collect_chunk: Any  # (TrainState) -> (TrainState, metrics): random actions, no updates
-  train_chunk: Any  # (TrainState) -> (TrainState, metrics)
-  update_step: Any  # (TrainState, buffer, Staging, k_sample, k_update, update_actor) ->
-  # (agent state, metrics)
+  train_chunk: Any  # (TrainState, hp) -> (TrainState, metrics)
+  update_step: Any  # (TrainState, hp, buffer, Staging, k_sample, k_update, update_actor) ->
+  # (agent state, metrics); hp: {name in sweep.SWEEPABLE: []} (``sweep.hparams``)
   evaluate: Any  # (TrainState) -> returns [episodes]
   env: Any
   agent: Any
@@ -104,13 +107,14 @@ def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
       nan_resets=jnp.zeros((), jnp.int32),
     )
 
-  def env_step(ts: TrainState, key: chex.Array, random_actions: bool):
-    """One environment step; returns the transition for the caller to store."""
-    if random_actions:
+  def env_step(ts: TrainState, key: chex.Array, hp: dict[str, chex.Array] | None):
+    """One environment step (uniformly random actions if ``hp`` is None, else the policy's
+    with exploration noise ``hp["expl_noise"]``); returns the transition for the caller."""
+    if hp is None:
       action = jax.random.uniform(key, (env.action_dim,), minval=-1.0, maxval=1.0)
     else:
       action = agent.act(ts.agent.actor_params, ts.env.pipeline.obs)
-      noise = config.expl_noise * jax.random.normal(key, action.shape)
+      noise = hp["expl_noise"] * jax.random.normal(key, action.shape)
       action = jnp.clip(action + noise, -1.0, 1.0)
     extras = {c.name: c.read(ts.env) for c in method.columns}  # before the step
     env_state, transition, info = env.step(ts.env, action)
@@ -136,7 +140,7 @@ def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
     def body(carry, _):
       ts, stage = carry
       key, k_act = jax.random.split(ts.key)
-      ts, transition, info = env_step(ts.replace(key=key), k_act, random_actions=True)
+      ts, transition, info = env_step(ts.replace(key=key), k_act, None)
       return (ts, replay_lib.stage_add(stage, transition, info.valid)), info
 
     buffer = ts.replay
@@ -150,18 +154,26 @@ def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
     return ts, metrics
 
   def update_step(
-    ts: TrainState, buffer, stage, k_sample: chex.Array, k_update: chex.Array, update_actor
+    ts: TrainState,
+    hp: dict[str, chex.Array],
+    buffer,
+    stage,
+    k_sample: chex.Array,
+    k_update: chex.Array,
+    update_actor,
   ):
     """One critic update (and the actor's, if ``update_actor``) on a batch sampled from
     ``buffer`` with the ``stage``d rows added; the shaping method is bound to its state of
-    this moment, so the shaped reward comes from the params of the moment, never stored."""
+    this moment, so the shaped reward comes from the params of the moment, never stored.
+    Agent and method are built here from the config with this member's ``hp``."""
+    member = sweep.with_hparams(config, hp)
     batch = replay_lib.sample_n_staged(
-      buffer, stage, k_sample, config.batch_size, config.n_step, config.gamma
+      buffer, stage, k_sample, config.batch_size, config.n_step, member.gamma
     )
-    shaper = shaping.bind(method, ts.shaping, batch)
-    return agent.update(ts.agent, batch, shaper, k_update, update_actor)
+    shaper = shaping.bind(shaping.make_method(member, prior), ts.shaping, batch)
+    return make_agent(member, networks).update(ts.agent, batch, shaper, k_update, update_actor)
 
-  def train_chunk(ts: TrainState):
+  def train_chunk(ts: TrainState, hp: dict[str, chex.Array]):
     # The replay buffer stays out of the scan carry (read-only); the chunk's transitions go to
     # a staging array that sampling also reads, committed once at the end (see replay.py).
     buffer = ts.replay
@@ -174,10 +186,10 @@ def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
       # scan body holds one physics step and one update, which keeps compile time down.
       ts, stage = carry
       key, k_act, k_sample, k_update = jax.random.split(ts.key, 4)
-      ts, transition, info = env_step(ts.replace(key=key), k_act, random_actions=False)
+      ts, transition, info = env_step(ts.replace(key=key), k_act, hp)
       stage = replay_lib.stage_add(stage, transition, info.valid)
       update_actor = True if d == 1 else i % d == d - 1
-      agent_state, m = update_step(ts, buffer, stage, k_sample, k_update, update_actor)
+      agent_state, m = update_step(ts, hp, buffer, stage, k_sample, k_update, update_actor)
       return (ts.replace(agent=agent_state), stage), (m, info)
 
     stage = replay_lib.stage_init(k, env.obs_dim, env.action_dim, columns)
@@ -219,22 +231,45 @@ def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
 
 
 class CompiledTrainer(NamedTuple):
-  """``Trainer`` functions vmapped over seeds and jitted (states are donated)."""
+  """``Trainer`` functions vmapped over members and jitted (states are donated); with a
+  ``mesh``, every input and output is sharded over its devices along the member axis."""
 
   init: Any
   collect_chunk: Any
-  train_chunk: Any
+  train_chunk: Any  # (states, hp [members]) -> (states, metrics)
   evaluate: Any
   trainer: Trainer
+  mesh: Any = None  # jax.sharding.Mesh with axis MEMBERS, or None: one device
 
 
-def compile_trainer(trainer: Trainer) -> CompiledTrainer:
+MEMBERS = "members"
+"""The device mesh axis that the members (grid points x seeds) are sharded over."""
+
+
+def member_sharding(mesh: Any) -> Any:
+  """Every array's leading (member) axis split over ``mesh``'s devices."""
+  return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(MEMBERS))
+
+
+def compile_trainer(trainer: Trainer, mesh: Any = None) -> CompiledTrainer:
+  """Jits the vmapped functions; with ``mesh`` (``tapjax.parallel.make_mesh``) each device
+  runs its slice of the members: no member reads another's, so XLA's partitioner splits the
+  batch without communication."""
+  if mesh is None:
+    jit = jax.jit
+  else:
+    sharded = member_sharding(mesh)
+
+    def jit(f, **kwargs):
+      return jax.jit(f, in_shardings=sharded, out_shardings=sharded, **kwargs)
+
   return CompiledTrainer(
-    init=jax.jit(jax.vmap(trainer.init)),
-    collect_chunk=jax.jit(jax.vmap(trainer.collect_chunk), donate_argnums=0),
-    train_chunk=jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0),
-    evaluate=jax.jit(jax.vmap(trainer.evaluate)),
+    init=jit(jax.vmap(trainer.init)),
+    collect_chunk=jit(jax.vmap(trainer.collect_chunk), donate_argnums=0),
+    train_chunk=jit(jax.vmap(trainer.train_chunk), donate_argnums=0),
+    evaluate=jit(jax.vmap(trainer.evaluate)),
     trainer=trainer,
+    mesh=mesh,
   )
 
 
@@ -243,19 +278,22 @@ def precompile(
   seeds: np.ndarray,
   prior_params: Any = None,
   collect: bool = True,
+  hp: dict[str, np.ndarray] | None = None,
 ) -> CompiledTrainer:
-  """Compiles ``init``, the chunk and the evaluation functions ahead of time for ``seeds``,
-  before ``init`` runs and allocates the replay buffers, so compile memory and buffer memory do
-  not add up in the peak RSS. Returns the trainer with those functions replaced by their
-  executables (same calls, same donation); ``collect=False`` leaves collection to compile on
-  first use."""
+  """Compiles ``init``, the chunk and the evaluation functions ahead of time for ``seeds``
+  (one per member) and the members' ``hp`` (default: the config's values), before ``init``
+  runs and allocates the replay buffers, so compile memory and buffer memory do not add up in
+  the peak RSS. Returns the trainer with those functions replaced by their executables (same
+  calls, same donation); ``collect=False`` leaves collection to compile on first use."""
+  if hp is None:
+    hp = sweep.hparams(compiled.trainer.config, len(seeds))
   abstract = jax.eval_shape(compiled.init, seeds, prior_params)
   compiled = compiled._replace(
     init=compiled.init.lower(seeds, prior_params).compile(),
     collect_chunk=compiled.collect_chunk.lower(abstract).compile()
     if collect
     else compiled.collect_chunk,
-    train_chunk=compiled.train_chunk.lower(abstract).compile(),
+    train_chunk=compiled.train_chunk.lower(abstract, hp).compile(),
     evaluate=compiled.evaluate.lower(abstract).compile(),
   )
   release_freed_memory()
@@ -278,10 +316,13 @@ def advance(
   states: TrainState,
   step: int,
   refill_until: int = 0,
+  hp: dict[str, Any] | None = None,
 ):
   """Runs one chunk starting at env step ``step`` (a Python int): random-action collection
   before ``start_steps`` (and before ``refill_until``, after a buffer-less resume), else
-  training."""
+  training with the members' ``hp`` (default ``sweep.hparams(config, members)``)."""
   if step < max(config.start_steps, refill_until):
     return compiled.collect_chunk(states)
-  return compiled.train_chunk(states)
+  if hp is None:
+    hp = sweep.hparams(config, states.seed.shape[0])
+  return compiled.train_chunk(states, hp)

@@ -69,6 +69,9 @@ BAD = [
   (["--matmul-dtype", "float16"], "--matmul-dtype must be one of float32, bfloat16, got"),
   (["--shaping", "tap-same"], "--shaping tap-same needs --prior RUN_DIR"),
   (["--resume", "nowhere"], "--resume nowhere: no config.json there"),
+  (["--sweep", "tau=0.1", "--sweep", "hidden=64"], "--sweep cannot vary 'hidden'"),
+  (["--devices", "3"], "--devices 3: only 1 local device(s)"),
+  (["--num-processes", "two"], "--num-processes must be an integer, got 'two'"),
 ]
 
 
