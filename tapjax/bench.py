@@ -19,7 +19,11 @@ Prints a table and writes ``benchmarks/<task>.json`` and ``benchmarks/<task>.md`
   same ``update_step``, so exactly the passes it runs) as a fraction of the large-GEMM rate of
   its own matmul dtype (2048^3, float32 or bfloat16 inputs with float32 accumulation),
   measured in the same run: the median of one measurement before each section and one at the
-  end, since a single timing swings by half on this machine.
+  end, since a single timing swings by half on this machine;
+* scaling: seed-steps/s (members x env steps per second) of one config's seeds, of a 2x2
+  ``--sweep`` grid of them (4x the members, one jitted call) and of that grid sharded over
+  ``--scaling-devices`` devices (on CPU forced XLA host devices on the same cores, so the row
+  measures the overhead of sharding, beside the grid on 1 of those host devices).
 
 Timings are medians of repeated calls after a warm-up call. Compile time is the ahead-of-time
 lowering and compilation of ``train_chunk`` (done before the buffers are allocated, as ``run``
@@ -82,8 +86,10 @@ def update_flops(trainer: Any, prior_params: Any = None) -> float:
   import jax
 
   from tapjax import replay as replay_lib
+  from tapjax import sweep
 
   config = trainer.config
+  hp = jax.tree.map(lambda x: x[0], sweep.hparams(config, 1))
   one = None if prior_params is None else jax.tree.map(lambda x: x[0], prior_params)
   ts = jax.eval_shape(trainer.init, np.int32(0), one)
   columns = tuple(c.name for c in trainer.method.columns)
@@ -93,8 +99,10 @@ def update_flops(trainer: Any, prior_params: Any = None) -> float:
   key = jax.ShapeDtypeStruct((2,), np.uint32)
 
   def count(update_actor: bool) -> float:
-    step = lambda ts, buf, st, k1, k2: trainer.update_step(ts, buf, st, k1, k2, update_actor)  # noqa: E731
-    return jaxpr_matmul_flops(jax.make_jaxpr(step)(ts, ts.replay, stage, key, key).jaxpr)
+    def step(ts, hp, buf, st, k1, k2):
+      return trainer.update_step(ts, hp, buf, st, k1, k2, update_actor)
+
+    return jaxpr_matmul_flops(jax.make_jaxpr(step)(ts, hp, ts.replay, stage, key, key).jaxpr)
 
   d = config.policy_freq
   return (count(True) + (d - 1) * count(False)) / d
@@ -185,6 +193,7 @@ def updates(
   import jax.numpy as jnp
 
   from tapjax import replay as replay_lib
+  from tapjax import sweep
   from tapjax.trainer import make_trainer
 
   rows = config.batch_size * 64
@@ -218,7 +227,7 @@ def updates(
 
   stage = replay_lib.stage_init(1, o, a, columns)  # nothing staged: count 0
 
-  def run_updates(ts):
+  def run_updates(ts, hp):
     buffer = ts.replay
 
     def period(carry, _):
@@ -226,7 +235,7 @@ def updates(
       for j in range(config.policy_freq):
         key, k_sample, k_update = jax.random.split(key, 3)
         last = j == config.policy_freq - 1
-        agent, _ = trainer.update_step(ts, buffer, stage, k_sample, k_update, last)
+        agent, _ = trainer.update_step(ts, hp, buffer, stage, k_sample, k_update, last)
         ts = ts.replace(agent=agent)
       return (ts, key), None
 
@@ -237,10 +246,11 @@ def updates(
   seeds_arr = np.arange(seeds, dtype=np.int32)
   states = jax.jit(jax.vmap(init))(seeds_arr, prior_params)
   f = jax.jit(jax.vmap(run_updates), donate_argnums=0)
+  hp = sweep.hparams(config, seeds)
   box = [states]
 
   def call():
-    box[0] = jax.block_until_ready(f(box[0]))
+    box[0] = jax.block_until_ready(f(box[0], hp))
 
   _, t = _median_time(call, reps)
   per_s = seeds * n / t
@@ -253,20 +263,27 @@ def updates(
 def end_to_end(
   config: TrainConfig, chunks: int = 2, prior_dir: str | None = None
 ) -> dict[str, Any]:
-  """``train_chunk`` throughput of ``config`` (start_steps 0: every step updates)."""
+  """``train_chunk`` throughput of ``config``'s members (its sweep's grid points x seeds,
+  sharded over ``config.devices``; start_steps 0: every step updates)."""
   import jax
 
+  from tapjax import parallel, sweep
   from tapjax.trainer import compile_trainer, make_trainer, release_freed_memory
 
   config = resolve(config)
   prior, _ = bench_prior(config, prior_dir)
+  seeds, hp = sweep.member_seeds(config), sweep.hparams(config)
   prior_params = None if prior is None else prior.params
-  compiled = compile_trainer(make_trainer(config, prior))
-  seeds = np.arange(config.seeds, dtype=np.int32)
+  if prior_params is not None and len(seeds) > config.seeds:  # one slice per member
+    prior_params = jax.tree.map(
+      lambda x: np.concatenate([x] * (len(seeds) // len(x))), prior_params
+    )
+  mesh = parallel.make_mesh(config.devices, len(seeds))
+  compiled = compile_trainer(make_trainer(config, prior), mesh)
   # Compiled ahead of time, before the buffers exist, as ``tapjax.train.run`` does.
   t0 = time.perf_counter()
   abstract = jax.eval_shape(compiled.init, seeds, prior_params)
-  train_chunk = compiled.train_chunk.lower(abstract).compile()
+  train_chunk = compiled.train_chunk.lower(abstract, hp).compile()
   compile_s = time.perf_counter() - t0
   t0 = time.perf_counter()
   init = compiled.init.lower(seeds, prior_params).compile()
@@ -275,13 +292,15 @@ def end_to_end(
   init_s = time.perf_counter() - t0
 
   def call():
-    box[0], m = train_chunk(box[0])
+    box[0], m = train_chunk(box[0], hp)
     jax.block_until_ready(box[0])
     box.append(m)
 
   _, t = _median_time(call, chunks)
   return {
-    "seed_steps_per_s": config.seeds * config.chunk_steps / t,
+    "members": len(seeds),
+    "devices": 1 if mesh is None else mesh.size,
+    "seed_steps_per_s": len(seeds) * config.chunk_steps / t,
     "compile_s": compile_s,
     "init_s": init_s,
     "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
@@ -292,12 +311,21 @@ def end_to_end(
 # ----------------------------------------------------------------------------- driver
 
 
-def _e2e_subprocess(config: TrainConfig, chunks: int, prior_dir: str | None) -> dict[str, Any]:
-  """Runs ``end_to_end`` in a fresh process, so compile time is cold and RSS is its own."""
+def _e2e_subprocess(
+  config: TrainConfig, chunks: int, prior_dir: str | None, cpu_devices: int = 0
+) -> dict[str, Any]:
+  """Runs ``end_to_end`` in a fresh process, so compile time is cold and RSS is its own;
+  ``cpu_devices`` > 0 splits the CPU into that many XLA host devices there."""
+  import os
+
   cmd = [sys.executable, "-m", "tapjax.bench", "--_e2e", config.to_json(), "--chunks", str(chunks)]
   if prior_dir is not None:
     cmd += ["--prior", prior_dir]
-  proc = subprocess.run(cmd, capture_output=True, text=True)
+  env = dict(os.environ)
+  if cpu_devices:
+    flag = f"--xla_force_host_platform_device_count={cpu_devices}"
+    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {flag}".strip()
+  proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
   if proc.returncode:
     raise RuntimeError(f"end-to-end benchmark failed:\n{proc.stderr[-2000:]}")
   return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -364,6 +392,20 @@ def _table(result: dict[str, Any]) -> str:
       f"{e['compile_s']:.1f} | {e['init_s']:.1f} | {e['peak_rss_gib']:.2f} | "
       f"{e['buffer_size']:.0e} |"
     )
+  if r.get("scaling"):
+    one = r["scaling"][0]["seed_steps_per_s"]
+    lines += [
+      "",
+      "| scaling: td3 tap-self, float32 | members | devices | seed-steps/s | x one config | "
+      "compile s | peak RSS GiB | buffer |",
+      "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for e in r["scaling"]:
+      lines.append(
+        f"| {e['row']} | {e['members']} | {e['devices']} | {e['seed_steps_per_s']:.1f} | "
+        f"{e['seed_steps_per_s'] / one:.2f} | {e['compile_s']:.1f} | {e['peak_rss_gib']:.2f} | "
+        f"{e['buffer_size']:.0e} |"
+      )
   if "section_s" in r:
     parts = ", ".join(f"{k} {v:.0f} s" for k, v in r["section_s"].items())
     lines += ["", f"Benchmark wall time {r['wall_s']:.0f} s ({parts})."]
@@ -422,6 +464,22 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     help="RUN_DIR whose saved target networks shape the methods that need a prior (tap-same, "
     "tap-cross, hurl); default: target networks at a random initialisation (the same passes)",
   )
+  parser.add_argument(
+    "--scaling-seeds",
+    type=int,
+    default=2,
+    help="scaling rows (td3 tap-self, float32): this many seeds as one config, as a 2x2 grid "
+    "(--sweep critic_lr=1e-3,3e-4 --sweep shaping_scale=0,1) and that grid sharded over "
+    "--scaling-devices; 0 skips them",
+  )
+  parser.add_argument(
+    "--scaling-devices",
+    type=int,
+    default=2,
+    help="devices of the sharded scaling row: on CPU, XLA host devices forced in its process "
+    "(the same cores: it measures sharding's overhead, not a gain), else local devices",
+  )
+  parser.add_argument("--scaling-buffer", type=int, default=100_000, help="per member")
   parser.add_argument("--_e2e", default=None, help=argparse.SUPPRESS)
   args = parser.parse_args(argv)
   if args.seeds is None:
@@ -519,6 +577,33 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         row = {"algo": algo, "shaping": shaping, "seeds": int(n), "matmul_dtype": dt}
         result["end_to_end"].append({**row, "buffer_size": args.buffer_size, **e})
         print(f"end to end {algo} {shaping}, {n} seeds, {dt}: {e}", flush=True)
+  result["scaling"] = []
+  if args.scaling_seeds:
+    gemm()
+    with section("scaling"):
+      cpu = jax.default_backend() == "cpu"
+      n_dev = args.scaling_devices
+      grid = ("critic_lr=1e-3,3e-4", "shaping_scale=0,1")
+      rows = [("one config", (), 1, 0), ("2x2 grid", grid, 1, 0)]
+      if cpu:  # the same grid in a process whose CPU is split into n_dev host devices
+        rows.append((f"2x2 grid, {n_dev} host devices, run on 1", grid, 1, n_dev))
+      rows.append((f"2x2 grid, sharded over {n_dev} devices", grid, n_dev, n_dev if cpu else 0))
+      for label, specs, devices, cpu_devices in rows:
+        config = dataclasses.replace(
+          base,
+          shaping="tap-self",
+          seeds=args.scaling_seeds,
+          sweep=specs,
+          devices=devices,
+          steps=max(args.scaling_buffer, args.chunk_steps),
+          start_steps=0,
+          chunk_steps=args.chunk_steps,
+          buffer_size=args.scaling_buffer,
+        )
+        config = _validated(config, args)
+        e = _e2e_subprocess(config, args.chunks, None, cpu_devices)
+        result["scaling"].append({"row": label, "buffer_size": args.scaling_buffer, **e})
+        print(f"scaling, {label}: {e}", flush=True)
   gemm()
   result["gemm_gflops"] = {dt: float(np.median(v)) for dt, v in gemm_samples.items()}
   result["wall_s"] = time.perf_counter() - t_all

@@ -44,6 +44,7 @@ def test_flop_count_is_the_matmuls_of_the_update_step(shaping, extra):
 def test_bench_smoke_writes_json_and_table(tmp_path):
   flags = ["--task", "cartpole_balance", "--seeds", "1", "--algos", "td3", "--shapings", "base"]
   small = ["--e2e", "td3:base:1", "--chunk-steps", "10", "--chunks", "1", "--buffer-size", "1000"]
+  small += ["--scaling-seeds", "0"]  # test_bench_scaling_rows
   main([*flags, *small, "--updates", "4", "--physics-steps", "5", "--out", str(tmp_path)])
   result = json.loads((tmp_path / "cartpole_balance.json").read_text())
   # One GEMM sample per dtype before each of the 3 sections and one at the end; the median.
@@ -66,7 +67,7 @@ def test_bench_smoke_writes_json_and_table(tmp_path):
 def test_bench_times_a_prior_method_with_a_random_prior_and_says_so(tmp_path):
   flags = ["--task", "cartpole_balance", "--seeds", "2", "--algos", "td3", "--shapings"]
   small = ["--e2e", "td3:tap-same:2", "--chunk-steps", "10", "--chunks", "1"]
-  small += ["--matmul-dtypes", "float32"]
+  small += ["--matmul-dtypes", "float32", "--scaling-seeds", "0"]
   main([*flags, "tap-same", *small, "--buffer-size", "1000", "--updates", "4"]
        + ["--physics-steps", "5", "--out", str(tmp_path)])  # fmt: skip
   result = json.loads((tmp_path / "cartpole_balance.json").read_text())
@@ -77,3 +78,36 @@ def test_bench_times_a_prior_method_with_a_random_prior_and_says_so(tmp_path):
     "| td3 tap-same (prior: random init) | float32 | 2 |"
     in (tmp_path / "cartpole_balance.md").read_text()
   )
+
+
+def test_bench_scaling_rows_grid_and_devices(tmp_path, monkeypatch):
+  """The scaling section's runs (each a fresh process; here recorded, not run): one config,
+  the 2x2 grid of it (4x the members), and that grid in a process with 2 forced host devices,
+  on 1 and sharded over 2; the table's ratios are to the one-config row."""
+  import tapjax.bench as bench
+
+  calls = []
+
+  def fake(config, chunks, prior_dir, cpu_devices=0):
+    from tapjax import sweep
+
+    calls.append((config, cpu_devices))
+    members = len(sweep.member_seeds(config))
+    timing = {"compile_s": 1.0, "init_s": 1.0, "peak_rss_gib": 1.0, "critic_loss_finite": True}
+    rate = {"members": members, "devices": config.devices, "seed_steps_per_s": 10.0 * members}
+    return rate | timing
+
+  monkeypatch.setattr(bench, "_e2e_subprocess", fake)
+  flags = ["--task", "cartpole_balance", "--seeds", "1", "--algos", "td3", "--shapings", "base"]
+  flags += ["--e2e", "td3:base:1", "--matmul-dtypes", "float32", "--updates", "2"]
+  main([*flags, "--physics-steps", "2", "--scaling-seeds", "3", "--out", str(tmp_path)])
+  calls = calls[1:]  # after the end-to-end row
+  assert [(c.sweep, c.devices, cpu) for c, cpu in calls] == [
+    ((), 1, 0),
+    (("critic_lr=1e-3,3e-4", "shaping_scale=0,1"), 1, 0),
+    (("critic_lr=1e-3,3e-4", "shaping_scale=0,1"), 1, 2),
+    (("critic_lr=1e-3,3e-4", "shaping_scale=0,1"), 2, 2),
+  ]
+  assert all(c.seeds == 3 and c.shaping == "tap-self" for c, _ in calls)
+  table = (tmp_path / "cartpole_balance.md").read_text()
+  assert "| 2x2 grid, sharded over 2 devices | 12 | 2 | 120.0 | 4.00 |" in table
