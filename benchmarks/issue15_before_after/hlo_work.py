@@ -75,7 +75,14 @@ for algo in ("td3", "d4pg"):
     )
     compiled = compile_trainer(make_trainer(config))
     seeds = np.arange(10, dtype=np.int32)
-    exe = compiled.train_chunk.lower(jax.eval_shape(compiled.init, seeds)).compile()
+    args = [jax.eval_shape(compiled.init, seeds)]
+    try:  # code since issue 17 passes the members' hyperparameters
+      from tapjax import sweep
+
+      args.append(sweep.hparams(config, len(seeds)))
+    except ImportError:
+      pass
+    exe = compiled.train_chunk.lower(*args).compile()
     cost = exe.cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
     ops = collections.Counter()

@@ -15,6 +15,7 @@ import time
 import jax
 import numpy as np
 
+from tapjax import sweep
 from tapjax.config import TrainConfig, resolve
 from tapjax.train import compile_trainer, make_trainer
 
@@ -37,7 +38,7 @@ if __name__ == "__main__":
   abstract = jax.eval_shape(compiled.init, seeds)
   t_shape = time.perf_counter() - t
   t = time.perf_counter()
-  lowered = compiled.train_chunk.lower(abstract)
+  lowered = compiled.train_chunk.lower(abstract, sweep.hparams(config, len(seeds)))
   t_lower = time.perf_counter() - t
   t = time.perf_counter()
   lowered.compile()

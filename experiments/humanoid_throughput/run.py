@@ -17,6 +17,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from tapjax import sweep
 from tapjax.config import TrainConfig, resolve
 from tapjax.train import compile_trainer, make_trainer
 
@@ -45,16 +46,17 @@ if __name__ == "__main__":
   t0 = time.perf_counter()
   compiled = compile_trainer(make_trainer(resolve(config)))
   states = compiled.init(np.arange(args.seeds, dtype=np.int32))
+  hp = sweep.hparams(config, args.seeds)
   jax.block_until_ready(states)
   t_init = time.perf_counter() - t0
   t0 = time.perf_counter()
-  states, _ = compiled.train_chunk(states)
+  states, _ = compiled.train_chunk(states, hp)
   jax.block_until_ready(states)
   t_first = time.perf_counter() - t0
   times = []
   for _ in range(args.chunks):
     t0 = time.perf_counter()
-    states, m = compiled.train_chunk(states)
+    states, m = compiled.train_chunk(states, hp)
     jax.block_until_ready(states)
     times.append(time.perf_counter() - t0)
   steady = float(np.median(times))
