@@ -44,7 +44,9 @@ class Point(NamedTuple):
 
 
 def _format(value: float) -> str:
-  return f"{value:g}"
+  """Python's shortest round-trip form (distinct values, distinct names), "1" for 1.0."""
+  text = repr(float(value))
+  return text[:-2] if text.endswith(".0") else text
 
 
 def parse(specs: tuple[str, ...]) -> list[tuple[str, tuple[float, ...]]]:
