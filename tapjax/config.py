@@ -38,7 +38,8 @@ class TrainConfig:
   Point g's outputs go to RUN_DIR/NAME=V,... (a run directory of its own)."""
   devices: int = 0
   """Shard the members (grid points x seeds) over this many local devices; 0: all local
-  devices, or the most of them that divides the member count. Results do not depend on it."""
+  devices, or the most of them that divides the member count. Resumes may change it; results
+  change only by XLA:CPU's rounding at another batch size per device (README: Sweeps)."""
   steps: int = 100_000
   """Environment steps per seed."""
   eval_every: int = 10_000

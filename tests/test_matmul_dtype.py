@@ -103,6 +103,7 @@ def test_update_step_matmuls_run_in_bf16(algo):
   executable the bf16 dots stay bf16 (XLA's float normalisation could upcast them) and no
   other float32 dot is left."""
   from tapjax import replay as replay_lib
+  from tapjax import sweep
   from tapjax.trainer import make_trainer
 
   config = tiny(matmul_dtype="bfloat16", algo=algo)
@@ -111,10 +112,12 @@ def test_update_step_matmuls_run_in_bf16(algo):
   stage = replay_lib.stage_init(1, trainer.env.obs_dim, trainer.env.action_dim, ())
   key = jax.ShapeDtypeStruct((2,), np.uint32)
 
-  def step(ts, buf, st, k1, k2):
-    return trainer.update_step(ts, buf, st, k1, k2, True)[0]
+  hp = jax.tree.map(lambda x: x[0], sweep.hparams(config, 1))
 
-  dots = _dot_dtypes(jax.make_jaxpr(step)(ts, ts.replay, stage, key, key).jaxpr)
+  def step(ts, hp, buf, st, k1, k2):
+    return trainer.update_step(ts, hp, buf, st, k1, k2, True)[0]
+
+  dots = _dot_dtypes(jax.make_jaxpr(step)(ts, hp, ts.replay, stage, key, key).jaxpr)
   narrow = [d for d in dots if d[3] and min(d[2]) == 1]  # a 1-wide kernel, cotangent, output
   wide = [d for d in dots if d[3] and min(d[2]) > 1]
   loss = [d for d in dots if not d[3]]  # D4PG: projection, expectations over the atoms
@@ -124,7 +127,7 @@ def test_update_step_matmuls_run_in_bf16(algo):
 
   if jax.default_backend() != "cpu" or not _cpu_has_bf16():
     return  # which dots XLA keeps in bf16 is a CPU-backend decision (checked where it matters)
-  hlo = jax.jit(step).lower(ts, ts.replay, stage, key, key).compile().as_text()
+  hlo = jax.jit(step).lower(ts, hp, ts.replay, stage, key, key).compile().as_text()
   types = dict(re.findall(r"%(\S+) = (\w+)\[", hlo))  # every value's element type
   types.update(re.findall(r"%?([\w.\-]+): (\w+)\[", hlo))  # fused computations' parameters
   compiled = []

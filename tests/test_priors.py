@@ -8,7 +8,7 @@ import jax
 import numpy as np
 import pytest
 
-from tapjax import checkpoint, replay, shaping
+from tapjax import checkpoint, replay, shaping, sweep
 from tapjax.errors import TapjaxError
 from tapjax.networks import make_networks
 from tapjax.priors import POTENTIALS_DIR
@@ -87,8 +87,9 @@ def test_tap_same_trains_with_a_frozen_prior_mapped_seed_i_to_i_plus_1(prior_run
     assert np.abs(by_hand).max() > 1e-3  # a real potential difference, not zero
     rows = shaping.bind(trainer.method, ts.shaping, batch).apply({}, ts.agent.updates)
     np.testing.assert_allclose(rows.shaping_t, by_hand, rtol=1e-5, atol=1e-6)
-    _, m = jax.jit(trainer.update_step, static_argnums=5)(
-      ts, ts.replay, stage, k_sample, k_update, False
+    hp = jax.tree.map(lambda x: x[0], sweep.hparams(config, 1))
+    _, m = jax.jit(trainer.update_step, static_argnums=6)(
+      ts, hp, ts.replay, stage, k_sample, k_update, False
     )
     np.testing.assert_allclose(m["shaping_mean"], by_hand.mean(), rtol=1e-5, atol=1e-6)
 
