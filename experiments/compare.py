@@ -6,7 +6,8 @@
 ``run`` trains one variant (a shaping method) into DIR/runs/VARIANT with the paper's settings
 (10 seeds, 100k steps, eval every 10k), checkpointing every 10k steps and resuming from the
 last checkpoint when rerun, so a run cut off by a session limit continues where it stopped.
-``report`` writes DIR/learning_curves.png and DIR/results.md for every variant under DIR/runs:
+``report`` writes DIR/learning_curves.png and DIR/results.md for every variant under DIR/runs
+(or every grid point of DIR, a ``tapjax train --sweep`` run directory):
 mean ± 95% t-interval per evaluation, and per-seed AUC and steps to the threshold with 95% CIs.
 """
 
@@ -63,7 +64,15 @@ def report(args) -> None:
   here = Path(args.dir)
   runs, paths = {}, {}
   # Runs of another experiment (--include DIR/runs/VARIANT) are read where they are, not copied.
-  dirs = [Path(d) for d in args.include] + sorted((here / "runs").iterdir())
+  if (here / "runs").is_dir():
+    own = sorted((here / "runs").iterdir())
+  else:  # a --sweep run directory: its grid points are the variants
+    from tapjax.config import TrainConfig
+    from tapjax.sweep import points
+
+    top = TrainConfig.from_dict(json.loads((here / "config.json").read_text()))
+    own = [here / p.name for p in points(top) if p.name]
+  dirs = [Path(d) for d in args.include] + own
   for d in dirs:
     rows = _read_csv(d / "evals.csv")
     if rows:
