@@ -13,7 +13,6 @@ Writes ``results.md`` and ``learning_curves.png`` here.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -40,12 +39,12 @@ def main() -> None:
                                     [*sweep.values(), *separate.values()])))  # fmt: skip
   seeds = sorted({int(r["seed"]) for r in sweep[PAIRS[0][0]]})
   x = {k: per_seed(rows, steps, seeds) for k, rows in (sweep | separate).items()}
-  top = json.loads((HERE / "run" / "summary.json").read_text())
+  wall = max(r["wall_time"] for rows in sweep.values() for r in rows if r["step"] <= steps[-1])
   lines = [
     f"TD3 TAP-Self on cartpole_balance, {len(seeds)} seeds, steps 0-{steps[-1]} "
     f"({steps[-1] / 1e6:.0%} of the paper's 1e6 budget). Sweep: one process, "
-    f"{len(seeds) * len(PAIRS)} members, {top['wall_time_s'] / 60:.0f} min wall (including the "
-    "pauses listed in README.md). Command: `python experiments/sweep_demo/report.py`.",
+    f"{len(seeds) * len(PAIRS)} members, {wall / 60:.0f} min wall to step {steps[-1]} (including "
+    "the pauses listed in README.md). Command: `python experiments/sweep_demo/report.py`.",
     "",
     "| step | " + " | ".join(f"{k} mean [95% CI]" for k in x) + " |",
     "|---:|" + "---:|" * len(x),
