@@ -273,11 +273,7 @@ def end_to_end(
   config = resolve(config)
   prior, _ = bench_prior(config, prior_dir)
   seeds, hp = sweep.member_seeds(config), sweep.hparams(config)
-  prior_params = None if prior is None else prior.params
-  if prior_params is not None and len(seeds) > config.seeds:  # one slice per member
-    prior_params = jax.tree.map(
-      lambda x: np.concatenate([x] * (len(seeds) // len(x))), prior_params
-    )
+  prior_params = None if prior is None else sweep.per_member(prior.params, config)
   mesh = parallel.make_mesh(config.devices, len(seeds))
   compiled = compile_trainer(make_trainer(config, prior), mesh)
   # Compiled ahead of time, before the buffers exist, as ``tapjax.train.run`` does.

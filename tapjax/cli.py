@@ -67,9 +67,7 @@ def cmd_train(argv: list[str]) -> None:
     from tapjax import parallel
 
     process = parallel.initialize(
-      dist["--coordinator"],
-      None if dist["--num-processes"] is None else _int(dist, "--num-processes"),
-      None if dist["--process-id"] is None else _int(dist, "--process-id"),
+      dist["--coordinator"], _int(dist, "--num-processes"), _int(dist, "--process-id")
     )
     if process.count > 1 and resume is not None:  # each process continues its own directory
       resume = str(Path(resume) / f"process-{process.index}")
@@ -136,7 +134,10 @@ def _take_options(argv: list[str], names: tuple[str, ...]) -> tuple[list[str], d
   return rest, found
 
 
-def _int(found: dict, name: str) -> int:
+def _int(found: dict, name: str) -> int | None:
+  """``found[name]`` as an integer (None if the option was not given)."""
+  if found[name] is None:
+    return None
   try:
     return int(found[name])
   except ValueError:

@@ -14,6 +14,7 @@ import itertools
 import math
 from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -147,6 +148,15 @@ def member_seeds(config: Any) -> np.ndarray:
   """Every member's seed, point-major: [seed .. seed+seeds-1] once per grid point."""
   seeds = np.arange(config.seed, config.seed + config.seeds, dtype=np.int32)
   return np.tile(seeds, len(points(config)))
+
+
+def per_member(tree: Any, config: Any) -> Any:
+  """A per-seed pytree (leaves [seeds, ...], e.g. a frozen prior's params) repeated for each
+  grid point, point-major like the members: leaves [points * seeds, ...]."""
+  n = len(points(config))
+  if tree is None or n == 1:
+    return tree
+  return jax.tree.map(lambda x: np.concatenate([np.asarray(x)] * n), tree)
 
 
 def with_hparams(config: Any, hp: dict[str, Any]) -> Any:

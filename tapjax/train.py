@@ -187,15 +187,12 @@ def _member_names(groups: list[_Group], seeds: np.ndarray) -> list[str]:
   ]
 
 
-def _tile(tree: Any, times: int) -> Any:
-  """A per-seed pytree [seeds, ...] repeated for each grid point: [points * seeds, ...]."""
-  if tree is None or times == 1:
-    return tree
-  return jax.tree.map(lambda x: np.concatenate([np.asarray(x)] * times), tree)
-
-
-def _slice(tree: Any, members: slice) -> Any:
-  return jax.tree.map(lambda x: np.asarray(x)[members], jax.device_get(tree))
+def _save_potentials(groups: list[_Group], step: int, target_params: Any) -> None:
+  """Each group's slice of the target networks, saved in its run directory (one transfer to
+  the host for all groups)."""
+  host = jax.device_get(target_params)
+  for group in groups:
+    save_potential(group.out, step, jax.tree.map(lambda x, m=group.members: x[m], host))
 
 
 def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False) -> RunResult:
@@ -221,7 +218,7 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
   names = _member_names(groups, seeds)
   mesh = parallel.make_mesh(config.devices, len(seeds))
   trainer = make_trainer(config, prior)
-  prior_params = None if prior is None else _tile(prior.params, len(groups))
+  prior_params = None if prior is None else sweep.per_member(prior.params, config)
   saved = checkpoint.steps(out / "checkpoints") if resume else []
   collect = not saved or saved[-1] < config.start_steps or without_buffers
   t_start = time.perf_counter()
@@ -301,8 +298,7 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
           out / "checkpoints", step, states, config.keep_checkpoints, config.checkpoint_buffers
         )
       if out is not None and config.potential_every and step % config.potential_every == 0:
-        for group in groups:
-          save_potential(group.out, step, _slice(states.agent.target_params, group.members))
+        _save_potentials(groups, step, states.agent.target_params)
       if bar is not None:
         bar.update(config.chunk_steps)
         bar.set_postfix(eval=f"{last_eval:.1f}")
@@ -319,9 +315,11 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
       checkpoint.save(
         out / "checkpoints", step, states, config.keep_checkpoints, config.checkpoint_buffers
       )
+    unsaved = [g for g in groups if step not in checkpoint.steps(g.out / POTENTIALS_DIR)]
+    if unsaved:
+      _save_potentials(unsaved, step, states.agent.target_params)
+    finals = [float(np.mean([r["return"] for r in e if r["step"] == step])) for e in evals]
     for g, group in enumerate(groups):
-      if step not in checkpoint.steps(group.out / POTENTIALS_DIR):
-        save_potential(group.out, step, _slice(states.agent.target_params, group.members))
       label = group.point.name or config.shaping
       plotting.learning_curve(
         {label: evals[g]},
@@ -332,7 +330,7 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
         "steps": step,
         "seeds": config.seeds,
         "wall_time_s": round(wall(), 1),
-        "final_eval_mean": float(np.mean([r["return"] for r in evals[g] if r["step"] == step])),
+        "final_eval_mean": finals[g],
       }
       if group.point.name:
         summary = {"sweep_point": group.point.values, **summary}
@@ -352,12 +350,8 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
         "seeds": config.seeds,
         "wall_time_s": round(wall(), 1),
         "points": [
-          {
-            "dir": g.point.name,
-            **g.point.values,
-            "final_eval_mean": float(np.mean([r["return"] for r in e if r["step"] == step])),
-          }
-          for g, e in zip(groups, evals, strict=True)
+          {"dir": g.point.name, **g.point.values, "final_eval_mean": final}
+          for g, final in zip(groups, finals, strict=True)
         ],
       }
       (out / "summary.json").write_text(json.dumps(index, indent=2))
