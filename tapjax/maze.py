@@ -560,15 +560,6 @@ def prior_theorem2(result: StudyResult, eps: float = 0.1) -> dict[str, Any]:
   return out
 
 
-def _plt():
-  import matplotlib
-
-  matplotlib.use("Agg")
-  import matplotlib.pyplot as plt
-
-  return plt
-
-
 def draw_maze(ax, maze: Maze, values: np.ndarray | None = None, title: str = "") -> None:
   """Fig. 1a (no values) or a heat map of ``values`` [height, width] over the open cells."""
   import matplotlib
@@ -605,8 +596,11 @@ def draw_maze(ax, maze: Maze, values: np.ndarray | None = None, title: str = "")
 
 def write_outputs(result: StudyResult, out: Path) -> dict[str, Any]:
   """Writes fig1_maze.png (a-e), fig1b_success.png, fig8_random_init.png, success.csv,
-  visits.csv and summary.json into ``out``; returns the summary."""
-  plt = _plt()
+  visits.csv and summary.json into ``out``; returns the summary. The figures are bare
+  ``matplotlib.figure.Figure``s, not pyplot's: the caller's backend and open figures (a notebook's
+  inline plots) are left as they were."""
+  from matplotlib.figure import Figure
+
   out.mkdir(parents=True, exist_ok=True)
   maze = result.maze
   c = result.config
@@ -626,7 +620,8 @@ def write_outputs(result: StudyResult, out: Path) -> dict[str, Any]:
     ax.legend(fontsize=7)
 
   heat = ["Base", result.names[1], result.names[len(c.stages)]]
-  fig, axes = plt.subplots(1, 5, figsize=(20, 3.6), gridspec_kw={"width_ratios": [1, 1.6, 1, 1, 1]})
+  fig = Figure(figsize=(20, 3.6))
+  axes = fig.subplots(1, 5, gridspec_kw={"width_ratios": [1, 1.6, 1, 1, 1]})
   draw_maze(axes[0], maze, title="a) maze (blue start, red goal)")
   curves(axes[1], stage_names)
   axes[1].set_title(f"b) success, mean of {c.seeds} seeds (band: s.e.m.)", fontsize=9)
@@ -634,21 +629,20 @@ def write_outputs(result: StudyResult, out: Path) -> dict[str, Any]:
     draw_maze(ax, maze, visit_percent(result, name), title=f"{letter}) % visits: {name}")
   fig.tight_layout()
   fig.savefig(out / "fig1_maze.png", dpi=120)
-  plt.close(fig)
 
-  fig, ax = plt.subplots(figsize=(7, 4))
+  fig = Figure(figsize=(7, 4))
+  ax = fig.subplots()
   curves(ax, stage_names)
   ax.set_title("Fig. 1b: Q-learning with TAP priors from stages of a Base run")
   fig.tight_layout()
   fig.savefig(out / "fig1b_success.png", dpi=120)
-  plt.close(fig)
 
-  fig, ax = plt.subplots(figsize=(7, 4))
+  fig = Figure(figsize=(7, 4))
+  ax = fig.subplots()
   curves(ax, ["Base", "Base-rand5", "TAP-rand5", "TAP-Self", result.names[len(c.stages)]])
   ax.set_title("Fig. 8 readings: random U(0,5) tables; TAP-Self")
   fig.tight_layout()
   fig.savefig(out / "fig8_random_init.png", dpi=120)
-  plt.close(fig)
 
   with open(out / "success.csv", "w", newline="") as f:
     w = csv.writer(f)

@@ -32,13 +32,13 @@ def curve(rows: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def learning_curve(runs: dict[str, list[dict[str, Any]]], path: Path, title: str = "") -> None:
-  """Writes a PNG with one mean curve and 95% band per run label."""
-  import matplotlib
+  """Writes a PNG with one mean curve and 95% band per run label. Uses a bare
+  ``matplotlib.figure.Figure``, not pyplot: the caller's backend and open figures (a notebook's
+  inline plots) are left as they were."""
+  from matplotlib.figure import Figure
 
-  matplotlib.use("Agg")
-  import matplotlib.pyplot as plt
-
-  fig, ax = plt.subplots(figsize=(6, 4))
+  fig = Figure(figsize=(6, 4))
+  ax = fig.subplots()
   for label, rows in runs.items():
     steps, mean, half = curve(rows)
     ax.plot(steps, mean, label=label)
@@ -50,7 +50,6 @@ def learning_curve(runs: dict[str, list[dict[str, Any]]], path: Path, title: str
   ax.legend()
   fig.tight_layout()
   fig.savefig(path, dpi=120)
-  plt.close(fig)
 
 
 def per_seed(rows: list[dict[str, Any]]) -> dict[int, tuple[np.ndarray, np.ndarray]]:

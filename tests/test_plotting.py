@@ -1,4 +1,9 @@
+import dataclasses
+
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
+import pytest
 
 from tapjax.plotting import curve, learning_curve, mean_ci
 
@@ -39,3 +44,53 @@ def test_summary_auc_and_steps_to_threshold():
   # Censored: seed 1 counts at its last evaluated step, 20; t_{0.975, 1} = 12.706, std = 7.071.
   assert s["steps_to_threshold_censored_mean"] == 15.0
   np.testing.assert_allclose(s["steps_to_threshold_censored_ci"], 12.7062 * 5.0, rtol=1e-4)
+
+
+@pytest.fixture
+def notebook_pyplot():
+  """pyplot as a notebook holds it: a backend other than Agg (svg stands in for the inline one)
+  and an open figure; restored afterwards."""
+  backend = matplotlib.get_backend()
+  plt.switch_backend("svg")
+  fig = plt.figure()
+  yield lambda: (matplotlib.get_backend(), plt.get_fignums())
+  plt.close(fig)
+  plt.switch_backend(backend)
+
+
+def test_learning_curve_leaves_the_callers_backend_and_figures(notebook_pyplot, tmp_path):
+  # An earlier learning_curve called matplotlib.use("Agg"): after a train.run() in a notebook
+  # every later inline plot was gone.
+  before = notebook_pyplot()
+  rows = [{"step": s, "seed": i, "return": float(s * i)} for s in (0, 10) for i in range(2)]
+  learning_curve({"a": rows}, tmp_path / "c.png")
+  assert notebook_pyplot() == before == ("svg", before[1]) and before[1]
+  assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+def test_maze_figures_leave_the_callers_backend_and_figures(notebook_pyplot, tmp_path):
+  from tapjax import maze as mz
+  from tapjax import theory
+
+  maze = mz.make_maze()
+  config = dataclasses.replace(mz.MazeConfig(), seeds=2, steps=2000, stages=(1000, 2000))
+  names = mz.variant_names(config)
+  rng = np.random.default_rng(0)
+  v, n, e, k, s, a = len(names), config.seeds, 3, 2, maze.num_states, 4
+  result = mz.StudyResult(
+    config=config,
+    maze=maze,
+    names=names,
+    eval_steps=np.arange(e) * config.eval_every,
+    success=rng.uniform(size=(v, n, e)),
+    visits=rng.integers(1, 100, size=(v, n, s)),
+    priors=rng.normal(size=(n, k, s, a)).astype(np.float32),
+    prior_success=rng.uniform(size=(n, e)),
+    q_star=np.asarray(theory.solve_q_star(mz.maze_mdp(maze), config.gamma)),
+    wall_s={"priors": 0.0, "variants": 0.0},
+  )
+  before = notebook_pyplot()
+  mz.write_outputs(result, tmp_path)
+  assert notebook_pyplot() == before == ("svg", before[1]) and before[1]
+  for name in ("fig1_maze.png", "fig1b_success.png", "fig8_random_init.png"):
+    assert (tmp_path / name).stat().st_size > 1000
