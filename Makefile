@@ -1,4 +1,5 @@
 # tapjax: `make train` and `make test` create .venv on first use.
+# Another interpreter (3.11-3.13): `make clean venv PYTHON=/path/to/python3.12`.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -9,17 +10,21 @@ TRAIN_ARGS ?= --task cartpole_balance --shaping tap-self --seeds 2 --steps 30000
 
 TASK ?= humanoid_walk
 BENCH_ARGS ?=
+# `make notebook NOTEBOOK_ARGS="--no-browser --port 8899"` on a remote machine.
+NOTEBOOK_ARGS ?=
 # pytest-xdist workers: XLA compiles on one core, and compiles dominate the suite.
 TEST_WORKERS ?= 2
 
-.PHONY: venv train test bench lint format clean
+.PHONY: venv train test bench notebook notebooks lint format clean
 
 venv: $(STAMP)
 
+# --no-deps: the lock is complete, and this keeps out warp-lang (392 MB), which Playground
+# requires but tapjax never uses (MJX runs with impl="jax").
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -r requirements.lock
+	$(PY) -m pip install -q --no-deps -r requirements.lock
 	$(PY) -m pip install -q --no-deps -e .
 	touch $(STAMP)
 
@@ -31,6 +36,12 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(VENV)/bin/tapjax bench --task $(TASK) $(BENCH_ARGS)
+
+notebook: $(STAMP)
+	$(VENV)/bin/jupyter lab $(NOTEBOOK_ARGS) notebooks/
+
+notebooks: $(STAMP)
+	$(PY) notebooks/execute.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
