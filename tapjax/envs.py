@@ -9,8 +9,12 @@ that environment, counts it, and never stores the transition.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 import re
+import sys
+from collections.abc import Iterator
 from typing import Any, NamedTuple
 
 import chex
@@ -75,10 +79,39 @@ def task_spec(task: str) -> TaskSpec:
   return TASKS[task]
 
 
+# What mujoco/mjx/warp/__init__.py prints (a bare print to stdout, when mujoco.mjx is first
+# imported) if warp-lang is not installed; `make venv` leaves warp out, as tapjax always runs
+# MJX with impl="jax". Neither logging nor warnings is involved, so stdout is filtered.
+_WARP_ABSENT_LINES = frozenset(
+  {
+    "Failed to import warp: No module named 'warp'\n",
+    "Failed to import mujoco_warp: No module named 'warp'\n",
+  }
+)
+
+
+@contextlib.contextmanager
+def _without_warp_absent_lines() -> Iterator[None]:
+  """Drops exactly MJX's two "no warp" lines from what the body prints to stdout.
+
+  Everything else is passed on unchanged, once the body has finished (a broken warp install
+  still shows its error). Not jittable; Python-side only.
+  """
+  captured = io.StringIO()
+  try:
+    with contextlib.redirect_stdout(captured):
+      yield
+  finally:
+    for line in captured.getvalue().splitlines(keepends=True):
+      if line not in _WARP_ABSENT_LINES:
+        sys.stdout.write(line)
+
+
 @functools.cache
 def load_playground(task: str) -> Any:
   """Builds the Playground env with ``impl="jax"`` (its Warp default is 20-80x slower on CPU)."""
-  from mujoco_playground import dm_control_suite
+  with _without_warp_absent_lines():
+    from mujoco_playground import dm_control_suite
 
   env = dm_control_suite.load(task_spec(task).playground_name, config_overrides={"impl": "jax"})
   if jax.process_count() > 1:
