@@ -47,7 +47,8 @@ from typing import Any
 
 import numpy as np
 
-from tapjax.config import MATMUL_DTYPES, TrainConfig, resolve
+from tapjax.config import ALGOS, MATMUL_DTYPES, METHODS, TrainConfig, resolve
+from tapjax.errors import TapjaxError
 
 # ----------------------------------------------------------------------------- FLOP counts
 
@@ -432,8 +433,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
   parser.add_argument(
     "--seeds", type=int, nargs="+", default=None, help="default: 10 (--full: 1 10)"
   )
-  parser.add_argument("--algos", nargs="+", default=["td3", "d4pg"], help="update-only algos")
-  parser.add_argument("--shapings", nargs="+", default=["base", "tap-self"])
+  parser.add_argument(
+    "--algos", nargs="+", default=["td3", "d4pg"], choices=ALGOS, help="update-only algos"
+  )
+  parser.add_argument("--shapings", nargs="+", default=["base", "tap-self"], choices=list(METHODS))
   parser.add_argument(
     "--matmul-dtypes",
     nargs="+",
@@ -453,7 +456,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
   parser.add_argument("--buffer-size", type=int, default=1_000_000)
   parser.add_argument("--updates", type=int, default=20, help="updates per timed call")
   parser.add_argument("--physics-steps", type=int, default=200)
-  parser.add_argument("--out", default="benchmarks")
+  parser.add_argument(
+    "--out",
+    default="runs/bench",
+    help="writes OUT/TASK.json and OUT/TASK.md (the committed ones: --out benchmarks --overwrite)",
+  )
+  parser.add_argument(
+    "--overwrite", action="store_true", help="allow replacing an existing OUT/TASK.{json,md}"
+  )
   parser.add_argument(
     "--prior",
     default=None,
@@ -485,6 +495,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.full:
       args.e2e += ["td3:base:1", "d4pg:base:10", "d4pg:tap-self:10"]
 
+  outputs = [Path(args.out) / f"{args.task}.{ext}" for ext in ("json", "md")]
+  existing = [str(p) for p in outputs if p.exists()]
+  if existing and not args.overwrite and args._e2e is None:  # checked before any timing
+    raise TapjaxError(
+      f"{' and '.join(existing)} already exist; pass --overwrite to replace them, or another --out"
+    )
   if args._e2e is not None:  # child process of _e2e_subprocess
     config = TrainConfig.from_dict(json.loads(args._e2e))
     print(json.dumps(end_to_end(config, args.chunks, args.prior)))

@@ -7,11 +7,15 @@ User errors print one line (``tapjax: error: ...``) and exit with status 2.
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import json
+import platform
 import sys
 from pathlib import Path
 
-USAGE = """usage: tapjax {train,tasks,maze,bench} ...
+from tapjax import __version__
+
+USAGE = """usage: tapjax {train,tasks,maze,bench,eval} ...   (tapjax --version: the versions in use)
 
   tapjax train [--task T --algo A --shaping S --seeds N --steps K --out DIR ...]
                                   train (see `tapjax train --help` for every flag)
@@ -25,8 +29,27 @@ USAGE = """usage: tapjax {train,tasks,maze,bench} ...
                                   JAX_NUM_PROCESSES, JAX_PROCESS_ID; SLURM is detected)
   tapjax tasks                    list tasks with observation/action sizes
   tapjax maze --out DIR           the tabular maze study (paper Fig. 1), see --help
-  tapjax bench --task T           throughput benchmark, writes benchmarks/T.{json,md}
+  tapjax bench --task T           throughput benchmark, writes runs/bench/T.{json,md}
+  tapjax eval RUN_DIR [--step S] [--seed I] [--episodes N]
+       [--video F.mp4 [--camera C] [--width W --height H]]
+                                  a saved policy's returns per episode; --video renders one
 """
+
+# Paragraphs without line breaks: the terminal wraps them (tyro keeps hard breaks as they are).
+TRAIN_DESCRIPTION = "\n".join(
+  (
+    "Train TD3 or D4PG on an MJX DeepMind Control task with a reward-shaping method: TAP-Self, "
+    "TAP-Same or TAP-Cross (the TAP paper), the HuRL or DPBRS baselines, or none (base). All "
+    "--seeds (and --sweep grid points) train together in one process, vmapped. Without --out "
+    "the run goes to a new runs/TASK-ALGO-SHAPING-YYYYmmdd-HHMMSS (printed).",
+    "--resume RUN_DIR: continue a run from its last checkpoint (only --progress, --tensorboard "
+    "and --devices may change). --resume-without-buffers: with --resume, accept a checkpoint "
+    "saved with --no-checkpoint-buffers (the replay buffers restart empty).",
+    "--coordinator HOST:PORT --num-processes P --process-id I: this is one of P processes "
+    "(hosts), each training its share of the seeds into RUN_DIR/process-I (or set "
+    "JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID; SLURM is detected).",
+  )
+)
 
 
 def _fail(message: str) -> None:
@@ -81,17 +104,22 @@ def cmd_train(argv: list[str]) -> None:
         f.name
         for f in dataclasses.fields(TrainConfig)
         if getattr(config, f.name) != getattr(saved, f.name)
-      } - {"progress", "devices"}
+      } - {"progress", "tensorboard", "devices"}
       if changed:
-        _fail(f"--resume cannot change {sorted(changed)}; only --progress and --devices may differ")
+        _fail(
+          f"--resume cannot change {sorted(changed)}; only --progress, --tensorboard and "
+          "--devices may differ"
+        )
       config = dataclasses.replace(config, out=resume)
     else:
-      config = tyro.cli(
-        TrainConfig,
-        args=argv,
-        prog="tapjax train",
-        description="Train TD3 with TAP shaping, seeds vmapped in one process.",
-      )
+      config = tyro.cli(TrainConfig, args=argv, prog="tapjax train", description=TRAIN_DESCRIPTION)
+      from tapjax.config import resolve, validate
+
+      validate(resolve(config))  # bad flags are reported before any directory is named
+      if config.out is None:
+        if process.count > 1:  # the processes' clocks would name different directories
+          _fail("a multi-process job needs --out RUN_DIR (the same on every process)")
+        config = dataclasses.replace(config, out=default_out(config))  # `run` prints it
     import jax
 
     if process.count > 1 and resume is None:  # this process's seeds, in RUN_DIR/process-I
@@ -114,6 +142,26 @@ def cmd_train(argv: list[str]) -> None:
     f"final eval return: mean {sum(final) / len(final):.1f} over {len(final)} seeds"
     + (f"; outputs in {result.out}" if result.out else "")
   )
+
+
+def default_out(config, now: datetime.datetime | None = None) -> str:
+  """``runs/TASK-ALGO-SHAPING-YYYYmmdd-HHMMSS``: where a run without ``--out`` is written."""
+  stamp = (now or datetime.datetime.now()).strftime("%Y%m%d-%H%M%S")
+  return f"runs/{config.task}-{config.algo}-{config.shaping}-{stamp}"
+
+
+def _version() -> str:
+  """tapjax's version and those of the libraries (and Python) its results depend on."""
+  from importlib import metadata
+
+  libs = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "playground", "flax", "optax")
+  found = []
+  for name in libs:
+    try:
+      found.append(f"{name} {metadata.version(name)}")
+    except metadata.PackageNotFoundError:
+      found.append(f"{name} (not installed)")
+  return f"tapjax {__version__} ({', '.join(found)}; Python {platform.python_version()})"
 
 
 def _take_options(argv: list[str], names: tuple[str, ...]) -> tuple[list[str], dict]:
@@ -146,12 +194,14 @@ def _int(found: dict, name: str) -> int | None:
 
 def cmd_bench(argv: list[str]) -> None:
   from tapjax.bench import main as bench_main
-  from tapjax.errors import TapjaxError
 
-  try:
-    bench_main(argv)
-  except TapjaxError as e:
-    _fail(str(e))
+  bench_main(argv)
+
+
+def cmd_eval(argv: list[str]) -> None:
+  from tapjax.playback import main as eval_main
+
+  eval_main(argv)
 
 
 def cmd_maze(argv: list[str]) -> None:
@@ -165,10 +215,24 @@ def main(argv: list[str] | None = None) -> None:
   if not argv or argv[0] in ("-h", "--help"):
     print(USAGE)
     raise SystemExit(0 if argv else 2)
-  commands = {"train": cmd_train, "tasks": cmd_tasks, "maze": cmd_maze, "bench": cmd_bench}
+  if argv[0] in ("-V", "--version"):
+    print(_version())
+    return
+  commands = {
+    "train": cmd_train,
+    "tasks": cmd_tasks,
+    "maze": cmd_maze,
+    "bench": cmd_bench,
+    "eval": cmd_eval,
+  }
   if argv[0] not in commands:
     _fail(f"unknown command {argv[0]!r}; valid: {', '.join(commands)}")
-  commands[argv[0]](argv[1:])
+  from tapjax.errors import TapjaxError
+
+  try:
+    commands[argv[0]](argv[1:])
+  except TapjaxError as e:  # every command's bad input: one line, no traceback
+    _fail(str(e))
 
 
 if __name__ == "__main__":

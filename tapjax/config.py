@@ -12,17 +12,36 @@ from tapjax.errors import TapjaxError
 
 MATMUL_DTYPES = ("float32", "bfloat16")
 """Input dtypes of the networks' matmuls (``TrainConfig.matmul_dtype``; ``tapjax.networks``)."""
+TAP_CRITICS = ("min", "q1")
+
+# The registries, so that `tapjax train --help` shows each enumerated flag's valid values (and a
+# new method or task appears there without touching this file). Neither imports this module.
+from tapjax.agents import ALGOS  # noqa: E402
+from tapjax.envs import TASKS  # noqa: E402
+from tapjax.shaping import METHODS  # noqa: E402
+from tapjax.shaping.hurl import HEURISTICS as HURL_HEURISTICS  # noqa: E402
+
+
+def _choices(names) -> Any:
+  """A tyro marker showing ``{a,b,...}`` as the flag's metavar. The value stays a plain ``str``
+  checked by ``validate``, so that a bad value is tapjax's one-line error (and library users get
+  the same check)."""
+  return tyro.conf.arg(metavar="{" + ",".join(names) + "}")
 
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
   """A tapjax training run. Defaults are the TAP paper's TD3 settings (Table 1)."""
 
-  task: str = "cartpole_balance"
-  """Task name, see `tapjax tasks`."""
-  algo: str = "td3"
-  """Base algorithm: td3 or d4pg."""
-  shaping: str = "tap-self"
+  task: Annotated[
+    str,
+    tyro.conf.arg(
+      metavar="TASK", help=f"Task name (`tapjax tasks` lists sizes): {', '.join(sorted(TASKS))}."
+    ),
+  ] = "cartpole_balance"
+  algo: Annotated[str, _choices(ALGOS)] = "td3"
+  """Base algorithm: td3 (paper Table 1) or d4pg (Table 2: categorical critic)."""
+  shaping: Annotated[str, _choices(METHODS)] = "tap-self"
   """Shaping method: base (none), tap-self (live target networks as potential), tap-same or
   tap-cross (frozen target networks of the --prior run, same task / another task), hurl
   (the HuRL baseline, its heuristic from the --prior run: see --hurl-heuristic) or dpbrs (the
@@ -62,7 +81,7 @@ class TrainConfig:
   critic_lr: float = 1e-3
   hidden: tuple[int, ...] = (256, 256)
   """Hidden layer widths of actor and critic."""
-  matmul_dtype: str = "float32"
+  matmul_dtype: Annotated[str, _choices(MATMUL_DTYPES)] = "float32"
   """Input dtype of every network matmul: float32, or bfloat16 (inputs rounded to bfloat16,
   accumulated and returned in float32; params, optimiser, targets, losses and the replay stay
   float32). Fast on CPUs with AMX-BF16 or AVX512-BF16 and on GPUs/TPUs."""
@@ -76,7 +95,7 @@ class TrainConfig:
   shaping_scale: float = 1.0
   """PBRS methods (tap-self, tap-same, tap-cross, dpbrs): the shaping term times this scale eta
   (BSRS's eta; 1: the paper's TAP; 0: Base's targets); no effect on base, refused for hurl."""
-  tap_critic: str = "min"
+  tap_critic: Annotated[str, _choices(TAP_CRITICS)] = "min"
   """Target critic in TAP's potential: min (of the twins, as TD3's own target) or q1."""
   v_min: float = -100.0
   """D4PG: lowest atom of the return support; shaped returns Q - Phi can reach -1/(1-gamma)."""
@@ -98,7 +117,7 @@ class TrainConfig:
   to 1, where HuRL is the base algorithm."""
   hurl_ls_rate: float = 1.0
   """hurl: lam reaches 1 after this fraction of the training epochs (HuRL's ls_rate)."""
-  hurl_heuristic: str = "mc"
+  hurl_heuristic: Annotated[str, _choices(HURL_HEURISTICS)] = "mc"
   """hurl: h is a value net fit to Monte-Carlo returns of the prior's saved snapshots (mc, the
   paper's HuRL-MC) or the prior's own critic value V_prior (critic)."""
   hurl_mc_episodes: int = 2
@@ -109,7 +128,9 @@ class TrainConfig:
   """Save the target networks (a prior for later runs) every this many steps (0: only at the
   end); saves go to RUN_DIR/potentials/STEP and are all kept (about 1 MB per seed)."""
   out: str | None = None
-  """Run directory for config, CSVs, checkpoints and plot."""
+  """Run directory for config, CSVs, checkpoints and plot. `tapjax train` without it writes a
+  new runs/TASK-ALGO-SHAPING-YYYYmmdd-HHMMSS; the library (``tapjax.train.run``) writes
+  nothing."""
   overwrite: bool = False
   """Allow writing into an existing --out directory (its contents are replaced)."""
   checkpoint_every: int = 0
@@ -125,7 +146,11 @@ class TrainConfig:
   keep_checkpoints: int = 2
   """How many recent checkpoints to keep."""
   progress: bool = True
-  """Show a progress bar."""
+  """Show a progress bar (steps/s, last evaluation, critic loss and mean Q)."""
+  tensorboard: bool = True
+  """With --out: write TensorBoard event files to RUN_DIR/tensorboard (a sweep: one per point),
+  the mean over seeds of every metrics.csv column and the evaluation return's mean, min and
+  max; watch with `tensorboard --logdir RUN_DIR`. The CSVs stay the record."""
 
   @property
   def capacity(self) -> int:
@@ -208,6 +233,12 @@ def validate(config: TrainConfig) -> None:
   ):
     if getattr(config, name) < 0:
       raise TapjaxError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(config, name)}")
+  if config.steps <= config.start_steps:
+    raise TapjaxError(
+      f"--steps {config.steps} must exceed --start-steps {config.start_steps}: the first "
+      "--start-steps steps take random actions and make no update, so this run would learn "
+      "nothing; lower --start-steps or raise --steps"
+    )
   if config.batch_size > config.buffer_size:
     raise TapjaxError(
       f"--batch-size {config.batch_size} is larger than --buffer-size {config.buffer_size}; "
@@ -229,7 +260,7 @@ def validate(config: TrainConfig) -> None:
     raise TapjaxError(
       f"--matmul-dtype must be one of {', '.join(MATMUL_DTYPES)}, got {config.matmul_dtype!r}"
     )
-  if config.tap_critic not in ("min", "q1"):
+  if config.tap_critic not in TAP_CRITICS:
     raise TapjaxError(f"--tap-critic must be 'min' or 'q1', got {config.tap_critic!r}")
   if not isinstance(config.num_atoms, int) or config.num_atoms < 2:
     raise TapjaxError(f"--num-atoms must be an integer >= 2, got {config.num_atoms!r}")

@@ -66,6 +66,7 @@ import optax
 from flax import struct
 
 from tapjax import theory
+from tapjax.errors import TapjaxError
 
 LAYOUT: tuple[str, ...] = (
   "S..##",
@@ -157,8 +158,11 @@ def maze_mdp(maze: Maze) -> theory.FiniteMDP:
 class MazeConfig:
   """The maze study. Fields change shapes or loop lengths, so the whole config is static."""
 
-  out: str = "experiments/maze"
-  """Directory for figures, CSV, summary.json and README.md."""
+  out: str = "runs/maze"
+  """Directory for figures, CSVs and summary.json (the committed study is experiments/maze,
+  written by experiments/maze/run.py)."""
+  overwrite: bool = False
+  """Allow replacing a study's outputs already in --out."""
   seeds: int = 10
   """Seeds per variant (the paper: 10)."""
   seed: int = 0
@@ -594,6 +598,17 @@ def draw_maze(ax, maze: Maze, values: np.ndarray | None = None, title: str = "")
   ax.set_title(title, fontsize=9)
 
 
+OUTPUT_FILES = (
+  "fig1_maze.png",
+  "fig1b_success.png",
+  "fig8_random_init.png",
+  "success.csv",
+  "visits.csv",
+  "summary.json",
+)
+"""What ``write_outputs`` writes into the study's directory."""
+
+
 def write_outputs(result: StudyResult, out: Path) -> dict[str, Any]:
   """Writes fig1_maze.png (a-e), fig1b_success.png, fig8_random_init.png, success.csv,
   visits.csv and summary.json into ``out``; returns the summary. The figures are bare
@@ -684,6 +699,12 @@ def maze_main(argv: list[str]) -> None:
     prog="tapjax maze",
     description="Tabular maze study of TAP (paper Fig. 1 and Fig. 8). --quick: small preset.",
   )
+  existing = sorted(f for f in OUTPUT_FILES if (Path(config.out) / f).exists())
+  if existing and not config.overwrite:
+    raise TapjaxError(
+      f"--out {config.out} already holds a maze study ({', '.join(existing)}); pass "
+      "--overwrite to replace it, or another --out"
+    )
   t0 = time.perf_counter()
   result = run_study(config)
   summary = write_outputs(result, Path(config.out))

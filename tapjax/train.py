@@ -12,6 +12,7 @@ import json
 import os
 import shutil
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -187,6 +188,18 @@ def _member_names(groups: list[_Group], seeds: np.ndarray) -> list[str]:
   ]
 
 
+def _progress(last_eval: float, metrics: dict[str, np.ndarray] | None) -> dict[str, str]:
+  """What the progress bar (or the per-evaluation line) shows: the last evaluation's mean
+  return, and the last chunk's critic loss and mean Q over members ('-' before any update)."""
+
+  def mean(name):
+    v = np.asarray(metrics[name]) if metrics is not None and name in metrics else np.array([])
+    v = v[np.isfinite(v)]
+    return f"{v.mean():.3g}" if v.size else "-"
+
+  return {"eval": f"{last_eval:.1f}", "loss": mean("critic_loss"), "q": mean("q_mean")}
+
+
 def _save_potentials(groups: list[_Group], step: int, target_params: Any) -> None:
   """Each group's slice of the target networks, saved in its run directory (one transfer to
   the host for all groups)."""
@@ -211,18 +224,27 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
   config = resolve(config)
   validate(config)
   prior = shaping.load_prior(config)
-  out = Path(config.out) if resume else _prepare_out(config)
-  groups = _groups(config, out)
   seeds = sweep.member_seeds(config)
+  mesh = parallel.make_mesh(config.devices, len(seeds))
+  out = Path(config.out) if resume else _prepare_out(config)  # after every check of the input
+  if out is not None and not resume:
+    print(f"tapjax: writing to {out}", file=sys.stderr, flush=True)
+  groups = _groups(config, out)
   hp = sweep.hparams(config)
   names = _member_names(groups, seeds)
-  mesh = parallel.make_mesh(config.devices, len(seeds))
   trainer = make_trainer(config, prior)
   prior_params = None if prior is None else sweep.per_member(prior.params, config)
   saved = checkpoint.steps(out / "checkpoints") if resume else []
   collect = not saved or saved[-1] < config.start_steps or without_buffers
   t_start = time.perf_counter()
+  print(
+    f"tapjax: compiling {config.algo} {config.shaping} on {config.task} for {len(seeds)} "
+    "member(s) (XLA; about 1-5 min on a 2-core CPU, less from a warm compilation cache)",
+    file=sys.stderr,
+    flush=True,
+  )
   compiled = precompile(compile_trainer(trainer, mesh), seeds, prior_params, collect, hp)
+  print(f"tapjax: compiled in {time.perf_counter() - t_start:.1f} s", file=sys.stderr, flush=True)
   states = compiled.init(seeds, prior_params)
   evals: list[list[dict[str, Any]]] = [[] for _ in groups]  # per group
   metrics_rows: list[list[dict[str, Any]]] = [[] for _ in groups]
@@ -242,9 +264,17 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
   def wall():
     return wall_offset + time.perf_counter() - t_start
 
+  board = None
+  if out is not None and config.tensorboard:
+    from tapjax.board import Board
+
+    board = Board([(g.out, g.members) for g in groups], step if resume else None)
+
   def do_eval(states, step):
     returns = np.asarray(jax.device_get(compiled.evaluate(states)))  # [members, episodes]
     w = wall()
+    if board is not None:
+      board.evaluation(step, returns.mean(axis=1))
     for g, group in enumerate(groups):
       for m in range(group.members.start, group.members.stop):
         row = {"step": step, "seed": int(seeds[m]), "return": float(returns[m].mean())}
@@ -260,7 +290,7 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
     from tqdm.auto import tqdm
 
     bar = tqdm(total=config.steps, initial=step, unit="step", desc=config.task, dynamic_ncols=True)
-    bar.set_postfix(eval=f"{last_eval:.1f}")
+    bar.set_postfix(_progress(last_eval, None))
   stop = _StopOnSignal()
   try:
     while step < config.steps:
@@ -268,6 +298,8 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
       step += config.chunk_steps
       m = jax.device_get(m)
       finite = np.asarray(m.pop("finite"))
+      if board is not None:
+        board.chunk(step, m)
       for g, group in enumerate(groups):
         for i in range(group.members.start, group.members.stop):
           row = {k: float(np.asarray(v)[i]) for k, v in m.items()}
@@ -289,7 +321,12 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
       if step % config.eval_every == 0 or step == config.steps:
         last_eval = do_eval(states, step)
         if bar is None:
-          print(f"step {step}: eval mean {last_eval:.1f}, wall {wall():.0f}s", flush=True)
+          shown = _progress(last_eval, m)
+          print(
+            f"step {step}: eval mean {shown['eval']}, critic loss {shown['loss']}, "
+            f"mean Q {shown['q']}, wall {wall():.0f}s",
+            flush=True,
+          )
         if out is not None:
           _write_outputs(groups, evals, metrics_rows)
       if out is not None and config.checkpoint_every and step % config.checkpoint_every == 0:
@@ -301,13 +338,15 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
         _save_potentials(groups, step, states.agent.target_params)
       if bar is not None:
         bar.update(config.chunk_steps)
-        bar.set_postfix(eval=f"{last_eval:.1f}")
+        bar.set_postfix(_progress(last_eval, m))
       if stop.signum is not None and step < config.steps:
         raise _interrupt(out, groups, step, states, evals, metrics_rows, config, stop.signum)
   finally:
     stop.restore()
     if bar is not None:
       bar.close()
+    if board is not None:
+      board.close()
 
   if out is not None:
     _write_outputs(groups, evals, metrics_rows)

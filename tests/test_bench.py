@@ -111,3 +111,17 @@ def test_bench_scaling_rows_grid_and_devices(tmp_path, monkeypatch):
   assert all(c.seeds == 3 and c.shaping == "tap-self" for c, _ in calls)
   table = (tmp_path / "cartpole_balance.md").read_text()
   assert "| 2x2 grid, sharded over 2 devices | 12 | 2 | 120.0 | 4.00 |" in table
+
+
+def test_bench_refuses_to_overwrite_results_before_timing(tmp_path, capsys):
+  from tapjax.cli import main as cli_main
+
+  (tmp_path / "cartpole_balance.md").write_text("precious")
+  with pytest.raises(SystemExit) as e:
+    cli_main(["bench", "--task", "cartpole_balance", "--out", str(tmp_path)])
+  assert e.value.code == 2
+  err = capsys.readouterr().err.strip()
+  assert err.startswith("tapjax: error: ") and "cartpole_balance.md already exist" in err
+  assert "--overwrite" in err and len(err.splitlines()) == 1
+  assert (tmp_path / "cartpole_balance.md").read_text() == "precious"
+  assert not (tmp_path / "cartpole_balance.json").exists()

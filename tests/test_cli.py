@@ -64,7 +64,7 @@ BAD = [
   (["--steps", "0"], "--steps must be a positive integer, got 0"),
   (["--seeds", "-1"], "--seeds must be a positive integer, got -1"),
   (["--batch-size", "512", "--buffer-size", "256"], "--batch-size 512 is larger than"),
-  (["--steps", "1001"], "--steps 1001 must be a multiple of --chunk-steps 1000"),
+  (["--steps", "10001"], "--steps 10001 must be a multiple of --chunk-steps 1000"),
   (["--gamma", "2"], "--gamma must be in (0, 1], got 2"),
   (["--matmul-dtype", "float16"], "--matmul-dtype must be one of float32, bfloat16, got"),
   (["--shaping", "tap-same"], "--shaping tap-same needs --prior RUN_DIR"),
@@ -72,17 +72,106 @@ BAD = [
   (["--sweep", "tau=0.1", "--sweep", "hidden=64"], "--sweep cannot vary 'hidden'"),
   (["--devices", "3"], "--devices 3: only 1 local device(s)"),
   (["--num-processes", "two"], "--num-processes must be an integer, got 'two'"),
+  (["--steps", "8000"], "--steps 8000 must exceed --start-steps 8000: the first"),
+  (["--tap-critic", "max"], "--tap-critic must be 'min' or 'q1', got 'max'"),
 ]
 
 
 @pytest.mark.parametrize("flags,message", BAD)
-def test_bad_input_is_a_one_line_error(flags, message, capsys):
+def test_bad_input_is_a_one_line_error(flags, message, capsys, tmp_path, monkeypatch):
+  monkeypatch.chdir(tmp_path)  # where a run without --out would write
   with pytest.raises(SystemExit) as e:
     main(["train", *flags])
   assert e.value.code == 2
   err = capsys.readouterr().err.strip()
   assert err.startswith("tapjax: error: ") and message in err
   assert len(err.splitlines()) == 1
+  assert not (tmp_path / "runs").exists()  # refused before any directory is made
+
+
+def _scalars(run_dir, tag):
+  """(step, value) of every event of ``tag`` in ``run_dir``'s TensorBoard log, as TensorBoard
+  itself reads them (purged events left out)."""
+  from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+  acc = EventAccumulator(str(run_dir / "tensorboard"))
+  acc.Reload()
+  return [(e.step, e.value) for e in acc.Scalars(tag)]
+
+
+def _seed_mean(rows, column):
+  """{step: mean over seeds of ``column``} from CSV rows, leaving out NaN (no update yet)."""
+  import math
+
+  by_step = {}
+  for r in rows:
+    if not math.isnan(float(r[column])):
+      by_step.setdefault(int(r["step"]), []).append(float(r[column]))
+  return {k: sum(v) / len(v) for k, v in by_step.items()}
+
+
+def test_run_without_out_names_a_fresh_dir_says_what_it_does_and_logs_tensorboard(
+  tmp_path, monkeypatch, capsys
+):
+  monkeypatch.chdir(tmp_path)
+  main(["train", *TINY_FLAGS])
+  captured = capsys.readouterr()
+  (run_dir,) = (tmp_path / "runs").iterdir()
+  assert run_dir.name.startswith("cartpole_balance-td3-tap-self-")
+  assert f"tapjax: writing to runs/{run_dir.name}" in captured.err
+  assert "tapjax: compiling td3 tap-self on cartpole_balance for 2 member(s)" in captured.err
+  assert "tapjax: compiled in " in captured.err
+  # Without the bar, each evaluation's line carries the loss and Q of the chunk before it.
+  with (run_dir / "metrics.csv").open() as f:
+    metrics = list(csv.DictReader(f))
+  loss, q = _seed_mean(metrics, "critic_loss"), _seed_mean(metrics, "q_mean")
+  assert "step 80: eval mean " in captured.out
+  assert f"critic loss {loss[80]:.3g}, mean Q {q[80]:.3g}" in captured.out
+  # TensorBoard: the mean over seeds of metrics.csv and evals.csv, one event per chunk/eval.
+  assert [(s, round(v, 5)) for s, v in _scalars(run_dir, "train/critic_loss")] == [
+    (k, round(v, 5)) for k, v in sorted(loss.items())
+  ]
+  with (run_dir / "evals.csv").open() as f:
+    returns = _seed_mean(list(csv.DictReader(f)), "return")
+  assert [(s, round(v, 3)) for s, v in _scalars(run_dir, "eval/return_mean")] == [
+    (k, round(v, 3)) for k, v in sorted(returns.items())
+  ]
+
+
+def test_progress_fields_before_and_after_updates():
+  import numpy as np
+
+  from tapjax.train import _progress
+
+  nan = np.array([np.nan, np.nan])
+  assert _progress(12.34, None) == {"eval": "12.3", "loss": "-", "q": "-"}
+  assert _progress(1.0, {"critic_loss": nan, "q_mean": nan})["loss"] == "-"
+  shown = _progress(1.0, {"critic_loss": np.array([1.0, 2.0]), "q_mean": np.array([3.0, np.nan])})
+  assert shown == {"eval": "1.0", "loss": "1.5", "q": "3"}
+
+
+def test_version_and_help_say_what_the_commands_do(capsys):
+  main(["--version"])
+  out = capsys.readouterr().out
+  assert out.startswith("tapjax 0.1.0 (jax ") and "mujoco " in out and "Python 3." in out
+  with pytest.raises(SystemExit) as e:
+    main(["train", "--help"])
+  assert e.value.code == 0
+  text = capsys.readouterr().out
+  for expected in (
+    "Train TD3 or D4PG",
+    "--algo {td3,d4pg}",
+    "--shaping {base,tap-self,tap-same,tap-cross,hurl,dpbrs}",
+    "--matmul-dtype {float32,bfloat16}",
+    "--tap-critic {min,q1}",
+    "--hurl-heuristic {mc,critic}",
+    "humanoid_walk",
+    "--resume RUN_DIR",
+    "--resume-without-buffers",
+    "--num-processes",
+    "--tensorboard",
+  ):
+    assert expected in text, expected
 
 
 def test_existing_out_needs_overwrite(tmp_path, capsys):
@@ -116,6 +205,9 @@ def test_resume_after_a_crash_matches_the_uninterrupted_run(tmp_path, capsys):
   shutil.rmtree(cut / "checkpoints" / "80")
   main(["train", "--resume", str(cut), "--no-progress"])
   assert _eval_rows(cut) == _eval_rows(full)
+  # TensorBoard drops what the crashed run logged after its checkpoint: no doubled steps.
+  for tag in ("train/critic_loss", "eval/return_mean"):
+    assert [s for s, _ in _scalars(cut, tag)] == [s for s, _ in _scalars(full, tag)], tag
   with pytest.raises(SystemExit):
     main(["train", "--resume", str(cut), "--steps", "120"])
   assert "--resume cannot change ['steps']" in capsys.readouterr().err

@@ -213,3 +213,18 @@ def test_maze_main_cli_smoke(tiny, capsys):
   assert all(0.0 <= x <= 100.0 for x in trap.values())
   pct = mz.visit_percent(tiny[0], "Base")
   assert pct.shape == (MAZE.height, MAZE.width) and pct.sum() == pytest.approx(100.0)
+
+
+def test_maze_main_refuses_to_overwrite_a_study(tmp_path, capsys):
+  from tapjax.cli import main
+
+  (tmp_path / "summary.json").write_text("precious")
+  with pytest.raises(SystemExit) as e:
+    main(["maze", "--quick", "--out", str(tmp_path)])
+  assert e.value.code == 2
+  err = capsys.readouterr().err.strip()
+  assert err == (
+    f"tapjax: error: --out {tmp_path} already holds a maze study (summary.json); pass "
+    "--overwrite to replace it, or another --out"
+  )
+  assert (tmp_path / "summary.json").read_text() == "precious"

@@ -22,6 +22,8 @@ from tapjax.errors import TapjaxError
 from tapjax.shaping.base import Entry, Method, Shaped, ShapingInput
 
 _ARTANH_099 = math.atanh(0.99)
+HEURISTICS = ("mc", "critic")
+"""``--hurl-heuristic`` values: a value net fit to Monte-Carlo returns, or the prior's critic."""
 
 
 def hurl_lambda(
@@ -82,7 +84,7 @@ def validate(config: Any) -> None:
     raise TapjaxError(f"--hurl-lambda0 must be in [0, 1], got {config.hurl_lambda0}")
   if not config.hurl_ls_rate > 0.0:
     raise TapjaxError(f"--hurl-ls-rate must be > 0, got {config.hurl_ls_rate}")
-  if config.hurl_heuristic not in ("mc", "critic"):
+  if config.hurl_heuristic not in HEURISTICS:
     raise TapjaxError(f"--hurl-heuristic must be 'mc' or 'critic', got {config.hurl_heuristic!r}")
   for name in ("hurl_mc_episodes", "hurl_mc_fit_steps"):
     value = getattr(config, name)
