@@ -3,8 +3,9 @@
     python experiments/compare.py run DIR VARIANT [--algo td3] [--task T] [--prior RUN] ...
     python experiments/compare.py report DIR [--threshold 800] [--include OTHER/runs/V ...]
 
-``run`` trains one variant (a shaping method) into DIR/runs/VARIANT with the paper's settings
-(10 seeds, 100k steps, eval every 10k), checkpointing every 10k steps and resuming from the
+``run`` trains one variant (a shaping method) into DIR/runs/VARIANT with the paper's
+hyperparameters; by default 10 seeds and 100k steps (10% of the paper's 1e6-step cartpole
+budget, its Appendix B), eval every 10k; checkpointing every 10k steps and resuming from the
 last checkpoint when rerun, so a run cut off by a session limit continues where it stopped.
 ``report`` writes DIR/learning_curves.png and DIR/results.md for every variant under DIR/runs
 (or every grid point of DIR, a ``tapjax train --sweep`` run directory):
