@@ -1,4 +1,5 @@
-"""cartpole_balance, TD3, 10 seeds, 100k steps: Base vs TAP-Self at the paper's settings.
+"""cartpole_balance, TD3, 10 seeds, 100k steps (10% of the paper's 1e6 cartpole budget): Base vs
+TAP-Self with the paper's hyperparameters.
 
     python experiments/cartpole_balance_td3/run.py --shaping base
     python experiments/cartpole_balance_td3/run.py --shaping tap-self
