@@ -10,6 +10,11 @@ A quick run needs ``--out``, a directory or, for one notebook, a ``.ipynb`` path
 rewrites the committed notebooks. Cell timings are not recorded, so a re-execution changes only
 what the cells print and draw. The kernel does not inherit ``MPLBACKEND`` (the inline backend
 draws the plots) nor, in a full run, ``TAPJAX_QUICK``.
+
+Full runs measured 2026-12-18 on the 2-core CPU while other jobs loaded it (load average 4-7):
+maze.ipynb 81 s (the whole study, 10 seeds), potentials.ipynb 396 s (of which 74 s compiling and
+about 280 s training its 30k-step run); 8 min in all. Quick runs: about 20 s and 100 s (cold
+compilation cache).
 """
 
 from __future__ import annotations
