@@ -1,4 +1,4 @@
-"""MJX ports of DeepMind Control Suite tasks (MuJoCo Playground), with explicit time limits.
+"""MJX ports of DeepMind Control Suite tasks (Playground's and tapjax.ports'), with time limits.
 
 Playground's own training wrapper is not used: it auto-resets to a cached first state and
 overwrites the final observation. Here every reset draws a fresh random initial state, a time
@@ -22,15 +22,17 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from tapjax import ports
 from tapjax.errors import TapjaxError
 
 
 class TaskSpec(NamedTuple):
   """Static facts of one task; ``obs_dim``/``action_dim`` are checked against the env by tests."""
 
-  playground_name: str
+  playground_name: str  # Playground's env name; for a tapjax port, its name in tapjax.ports
   obs_dim: int
   action_dim: int
+  source: str = "playground"  # "playground" (MuJoCo Playground's port) or "tapjax" (tapjax.ports)
 
 
 def _snake(name: str) -> str:
@@ -69,6 +71,10 @@ _PLAYGROUND_TASKS = {
 
 TASKS: dict[str, TaskSpec] = {
   _snake(name): TaskSpec(name, obs, act) for name, (obs, act) in _PLAYGROUND_TASKS.items()
+} | {
+  # Tasks Playground lacks, ported here against dm_control (adding one: tapjax/ports/__init__.py).
+  name: TaskSpec(name, port.obs_dim, port.action_dim, "tapjax")
+  for name, port in ports.PORTS.items()
 }
 
 
@@ -109,11 +115,19 @@ def _without_warp_absent_lines() -> Iterator[None]:
 
 @functools.cache
 def load_playground(task: str) -> Any:
-  """Builds the Playground env with ``impl="jax"`` (its Warp default is 20-80x slower on CPU)."""
-  with _without_warp_absent_lines():
-    from mujoco_playground import dm_control_suite
+  """Builds the task's Playground ``MjxEnv`` with ``impl="jax"`` (Warp is 20-80x slower on CPU).
 
-  env = dm_control_suite.load(task_spec(task).playground_name, config_overrides={"impl": "jax"})
+  A Playground task comes from ``mujoco_playground.dm_control_suite``, a tapjax port
+  (``source == "tapjax"``) from ``tapjax.ports``; both are ``MjxEnv`` subclasses.
+  """
+  spec = task_spec(task)
+  with _without_warp_absent_lines():
+    if spec.source == "tapjax":
+      env = ports.load(spec.playground_name, config_overrides={"impl": "jax"})
+    else:
+      from mujoco_playground import dm_control_suite
+
+      env = dm_control_suite.load(spec.playground_name, config_overrides={"impl": "jax"})
   if jax.process_count() > 1:
     # MJX's put_model places the model on jax.devices()[0], which in a multi-process job is
     # process 0's: put it again on this process's own (Playground keeps it in _mjx_model).

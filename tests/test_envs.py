@@ -55,7 +55,8 @@ def test_task_traces_with_its_recorded_sizes(task):
 
 
 def test_every_domain_is_compiled():
-  domains = {task.split("_")[0] for task in TASKS}
+  # tapjax's own ports are compiled, run and checked against dm_control in tests/test_ports.py.
+  domains = {task.split("_")[0] for task, spec in TASKS.items() if spec.source == "playground"}
   assert {task.split("_")[0] for task in ONE_PER_MODEL} == domains
   assert ONE_PER_MODEL <= set(TASKS)
 
