@@ -7,18 +7,19 @@ random initial state (the port's own ``reset``), which is how the reset checks g
 ``test_one_compilation`` proves nothing recompiled.
 
 Tolerances are absolute, float32 MJX against float64 C, each about 10x the largest deviation
-of a 1000-step random-action rollout (experiments/quadruped_port/README.md):
-- re-synced step (the port set to dm_control's exact state, one control step = 4 substeps):
-  hinge angles 1e-5 rad (positions integrate velocities once per substep, float32 rounding of
-  ~1 rad values is 6e-8); hinge velocities 2e-3 rad/s and activations 1e-5 (velocities carry
-  the float32 Newton solve of stiff contacts, solref 0.01 s, whose residual MJX stops at
-  float32 resolution); torso velocity 2e-4 m/s; upright 1e-5; imu 1e-2 (the accelerometer
-  reads contact-driven accelerations of up to ~1e2 m/s^2 and float32 keeps ~1e-5 of them);
-  force_torque 1e-2 (arcsinh of contact forces of up to ~1e3 N, relative float32 error of the
-  solve); reward 1e-4 (a product of two linear tolerances of upright and torso velocity).
-- free rollout of 15 steps (0.3 s) from one identical start: differences grow where contacts
-  make and break, so 1e-2 on angles, velocities and the velocimeter, 0.1 on imu and
-  force_torque, 1e-2 on reward.
+seen over a 1000-step random-action rollout (experiments/quadruped_port/deviation.csv):
+- re-synced step (the port set to dm_control's exact state, then one control step = 4
+  substeps of both): hinge velocities 2e-2 rad/s (seen 1.9e-3; they carry the float32 Newton
+  solve of stiff contacts, solref 0.01 s, largest in a step where a contact makes or breaks;
+  velocities reach 8 rad/s); hinge angles 3e-4 rad (seen 2.8e-5: a velocity error integrated
+  over 0.02 s); activations 1e-6 (seen 1e-7: a linear filter of the command, no contact
+  dependence, so float32 rounding only); torso velocity 5e-4 m/s (seen 4.8e-5); upright 5e-6
+  (seen 3.2e-7); imu 5e-2 (seen 4.2e-3: the accelerometer reads contact-driven accelerations
+  of up to 64 m/s^2); force_torque 5e-2 (seen 6.3e-3: arcsinh of toe forces of up to 7.6e3 N,
+  so a relative error of the contact solve); reward 5e-4 (seen 4.8e-5: the product of two
+  linear tolerances of upright and torso velocity, so about the torso velocity's error).
+- free rollout of 15 steps (0.3 s) from one identical start: errors compound step to step,
+  and a contact made a substep apart changes the force sensors, so about 10x looser.
 """
 
 from types import SimpleNamespace
@@ -41,24 +42,24 @@ RESYNC_STEPS = 60
 FREE_STEPS = 15
 
 RESYNC_TOL = {
-  "hinge_pos": 1e-5,
-  "hinge_vel": 2e-3,
-  "act": 1e-5,
-  "torso_velocity": 2e-4,
-  "torso_upright": 1e-5,
-  "imu": 1e-2,
-  "force_torque": 1e-2,
-  "reward": 1e-4,
+  "hinge_pos": 3e-4,
+  "hinge_vel": 2e-2,
+  "act": 1e-6,
+  "torso_velocity": 5e-4,
+  "torso_upright": 5e-6,
+  "imu": 5e-2,
+  "force_torque": 5e-2,
+  "reward": 5e-4,
 }
 FREE_TOL = {
-  "hinge_pos": 1e-2,
-  "hinge_vel": 1e-2,
+  "hinge_pos": 3e-3,
+  "hinge_vel": 0.2,
   "act": 1e-5,
-  "torso_velocity": 1e-2,
-  "torso_upright": 1e-2,
-  "imu": 0.1,
-  "force_torque": 0.1,
-  "reward": 1e-2,
+  "torso_velocity": 5e-3,
+  "torso_upright": 5e-5,
+  "imu": 0.5,
+  "force_torque": 0.5,
+  "reward": 5e-3,
 }
 
 
