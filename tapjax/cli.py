@@ -27,7 +27,8 @@ USAGE = """usage: tapjax {train,tasks,maze,bench,eval} ...   (tapjax --version: 
                                   one of P processes (hosts), each training --seeds / P seeds
                                   into RUN_DIR/process-I (or JAX_COORDINATOR_ADDRESS,
                                   JAX_NUM_PROCESSES, JAX_PROCESS_ID; SLURM is detected)
-  tapjax tasks                    list tasks with observation/action sizes
+  tapjax train --preset paper --task T   the paper's budget for T (steps, eval interval, seeds)
+  tapjax tasks                    list tasks: sizes, the paper's budget, whose port
   tapjax maze --out DIR           the tabular maze study (paper Fig. 1), see --help
   tapjax bench --task T           throughput benchmark, writes runs/bench/T.{json,md}
   tapjax eval RUN_DIR [--step S] [--seed I] [--episodes N]
@@ -45,6 +46,9 @@ TRAIN_DESCRIPTION = "\n".join(
     "--resume RUN_DIR: continue a run from its last checkpoint (only --progress, --tensorboard "
     "and --devices may change). --resume-without-buffers: with --resume, accept a checkpoint "
     "saved with --no-checkpoint-buffers (the replay buffers restart empty).",
+    "--preset paper: the TAP paper's budget for the task (Appendix B: steps, evaluation "
+    "interval), 10 seeds and a checkpoint every tenth of the run, except the flags given; "
+    "prints the wall time expected from the task's benchmark.",
     "--coordinator HOST:PORT --num-processes P --process-id I: this is one of P processes "
     "(hosts), each training its share of the seeds into RUN_DIR/process-I (or set "
     "JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID; SLURM is detected).",
@@ -58,13 +62,37 @@ def _fail(message: str) -> None:
 
 
 def cmd_tasks(argv: list[str]) -> None:
+  from tapjax import presets
   from tapjax.envs import TASKS
 
+  if argv in (["-h"], ["--help"]):
+    print(TASKS_HELP)
+    return
   if argv:
     _fail(f"`tapjax tasks` takes no arguments, got {' '.join(argv)}")
-  print(f"{'task':<26}{'obs':>5}{'act':>5}  playground name")
+
+  def budget(task):
+    b = presets.paper_budget(task)
+    return "" if b is None else f"{b.steps:.0e} / {b.eval_every:.0e}".replace("e+0", "e")
+
+  print(f"{'task':<26}{'obs':>5}{'act':>5}  {'paper budget':<13} port")
   for name, spec in sorted(TASKS.items()):
-    print(f"{name:<26}{spec.obs_dim:>5}{spec.action_dim:>5}  {spec.playground_name}")
+    port = (
+      f"Playground {spec.playground_name}" if spec.source == "playground" else "tapjax (own port)"
+    )
+    print(f"{name:<26}{spec.obs_dim:>5}{spec.action_dim:>5}  {budget(name):<13} {port}")
+  print("\nNot available (tasks of the paper's environments that MJX cannot simulate):")
+  for name, reason in sorted(presets.UNAVAILABLE.items()):
+    print(f"{name:<26}{reason}")
+
+
+TASKS_HELP = """usage: tapjax tasks
+
+Lists every task: observation and action sizes, the TAP paper's budget for the task's
+environment (steps / evaluation interval, its Appendix B; blank: the paper does not run it;
+walker's is tapjax's choice, the paper gives none), and whose MJX port it is (MuJoCo
+Playground's, or tapjax's own where Playground has none). Then the tasks of the paper's
+environments that MJX cannot simulate, with what MJX said."""
 
 
 def cmd_train(argv: list[str]) -> None:
@@ -74,7 +102,7 @@ def cmd_train(argv: list[str]) -> None:
   from tapjax.errors import Interrupted, TapjaxError
 
   resume, without_buffers = None, False
-  argv, dist = _take_options(argv, ("--coordinator", "--num-processes", "--process-id"))
+  argv, dist = _take_options(argv, ("--coordinator", "--num-processes", "--process-id", "--preset"))
   if "--resume-without-buffers" in argv:
     argv = [a for a in argv if a != "--resume-without-buffers"]
     without_buffers = True
@@ -94,6 +122,8 @@ def cmd_train(argv: list[str]) -> None:
     )
     if process.count > 1 and resume is not None:  # each process continues its own directory
       resume = str(Path(resume) / f"process-{process.index}")
+    if resume is not None and dist["--preset"] is not None:
+      _fail("--preset applies to a new run; --resume continues with the run's own config")
     if resume is not None:
       path = Path(resume) / "config.json"
       if not path.exists():
@@ -115,7 +145,15 @@ def cmd_train(argv: list[str]) -> None:
       config = tyro.cli(TrainConfig, args=argv, prog="tapjax train", description=TRAIN_DESCRIPTION)
       from tapjax.config import resolve, validate
 
+      if dist["--preset"] is not None:
+        from tapjax import presets
+
+        config = presets.apply(dist["--preset"], config, _given_fields(argv))
       validate(resolve(config))  # bad flags are reported before any directory is named
+      if dist["--preset"] is not None:
+        print(
+          f"tapjax: --preset {dist['--preset']}: {presets.predicted_wall(config)}", file=sys.stderr
+        )
       if config.out is None:
         if process.count > 1:  # the processes' clocks would name different directories
           _fail("a multi-process job needs --out RUN_DIR (the same on every process)")
@@ -180,6 +218,13 @@ def _take_options(argv: list[str], names: tuple[str, ...]) -> tuple[list[str], d
       rest.append(argv[i])
     i += 1
   return rest, found
+
+
+def _given_fields(argv: list[str]) -> set[str]:
+  """The config fields ``argv`` sets: ``--eval-every 5`` -> eval_every, ``--no-progress`` ->
+  progress."""
+  names = {a[2:].partition("=")[0].replace("-", "_") for a in argv if a.startswith("--")}
+  return names | {n[3:] for n in names if n.startswith("no_")}
 
 
 def _int(found: dict, name: str) -> int | None:

@@ -15,9 +15,10 @@ MATMUL_DTYPES = ("float32", "bfloat16")
 TAP_CRITICS = ("min", "q1")
 
 # The registries, so that `tapjax train --help` shows each enumerated flag's valid values (and a
-# new method or task appears there without touching this file). Neither imports this module.
+# new method or task appears there without touching this file). None of them imports this module.
 from tapjax.agents import ALGOS  # noqa: E402
 from tapjax.envs import TASKS  # noqa: E402
+from tapjax.presets import UNAVAILABLE  # noqa: E402
 from tapjax.shaping import METHODS  # noqa: E402
 from tapjax.shaping.hurl import HEURISTICS as HURL_HEURISTICS  # noqa: E402
 
@@ -200,6 +201,8 @@ def validate(config: TrainConfig) -> None:
   from tapjax.agents import ALGOS
   from tapjax.envs import task_spec
 
+  if config.task in UNAVAILABLE:
+    raise TapjaxError(f"--task {config.task} is not available: {UNAVAILABLE[config.task]}")
   task_spec(config.task)
   if config.algo not in ALGOS:
     raise TapjaxError(f"unknown algo {config.algo!r}; valid: {', '.join(ALGOS)}")

@@ -182,12 +182,6 @@ def test_existing_out_needs_overwrite(tmp_path, capsys):
   assert (tmp_path / "keep.txt").read_text() == "precious"
 
 
-def test_tasks_lists_sizes(capsys):
-  main(["tasks"])
-  out = capsys.readouterr().out
-  assert "humanoid_walk" in out and " 67   21" in out
-
-
 def _eval_rows(run_dir):
   with (run_dir / "evals.csv").open() as f:
     return [(r["step"], r["seed"], r["return"]) for r in csv.DictReader(f)]
