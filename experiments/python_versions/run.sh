@@ -24,7 +24,8 @@ echo "repo $REPO at $(git -C "$REPO" rev-parse --short HEAD); $(date -u '+%F %T 
 
 TRAIN=(train --task cartpole_balance --seeds 2 --steps 6000 --start-steps 2000 --eval-every 2000
   --chunk-steps 1000 --no-progress)
-TESTS=(tests/test_replay.py tests/test_theory.py tests/test_shaping_pbrs.py -q -n 2)
+TESTS=(tests/test_replay.py tests/test_theory.py tests/test_shaping_pbrs.py tests/test_packaging.py
+  -n 2)  # pyproject addopts has -q already
 
 check() {  # name python mode (lock | ranges)
   local name=$1 py=$2 mode=$3 dir=$WORK/$1 log=$LOGS/$1
@@ -38,12 +39,18 @@ check() {  # name python mode (lock | ranges)
       .venv/bin/pip install -q --upgrade pip && .venv/bin/pip install -q -e '.[dev]'" \
       >"$log.install.log" 2>&1
   fi
-  local version size warp tasks
+  local commit version size warp tasks imports
+  commit=$(git rev-parse --short HEAD)
   version=$(.venv/bin/python -c 'import platform; print(platform.python_version())')
   size=$(du -sh .venv | cut -f1)
   warp=$(.venv/bin/python -c 'import importlib.util as u; print(u.find_spec("warp") is not None)')
-  tasks=$(.venv/bin/tapjax tasks | tail -n +2 | wc -l)
+  tasks=$(.venv/bin/tapjax tasks | grep -c -E "^[a-z0-9_]+ +[0-9]+ +[0-9]+ ")
   .venv/bin/tapjax --version >"$log.version.txt" 2>&1 || true
+  # What tests import but the fast tests do not cover (dm_control without labmaze, on 3.13).
+  imports=ok
+  .venv/bin/python -c "from dm_control import suite
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+import imageio_ffmpeg, jupyterlab, rlax" >"$log.imports.log" 2>&1 || imports=FAILED
   mkdir -p home
   local returns="train failed, see $log.train.log"
   if HOME=$dir/home /usr/bin/time -f '%e' -o "$log.train-s" \
@@ -59,6 +66,7 @@ PY
   fi
   local quiet="no"  # did MJX's "Failed to import warp" reach the train output?
   grep -q "Failed to import" "$log.train.log" || quiet="yes"
+  [ "$warp" = False ] || quiet="n/a"
   local tests
   tests=$({ .venv/bin/python -m pytest "${TESTS[@]}" 2>&1 || true; } | tee "$log.tests.log" \
     | tail -n 1)
@@ -66,8 +74,8 @@ PY
     .venv/bin/pip freeze --exclude-editable | grep -v '^#' \
       | diff <(grep -v '^#' requirements.lock) - >"$LOGS/ranges-vs-lock.txt" || true
   fi
-  echo "$name | $mode | Python $version | install $(cat "$log.install-s") s | .venv $size |" \
-    "warp $warp | warp lines hidden $quiet | $tasks tasks | train $(cat "$log.train-s") s | returns $returns | $tests" \
+  echo "$name | $mode | $commit | Python $version | install $(cat "$log.install-s") s | .venv $size |" \
+    "warp $warp | warp lines hidden $quiet | imports $imports | $tasks tasks | train $(cat "$log.train-s") s | returns $returns | $tests" \
     | tee -a "$LOGS/summary.txt"
   cd "$WORK"
   [ "${KEEP:-0}" = 1 ] || rm -rf "$dir"
