@@ -24,6 +24,7 @@ forward, step, reward and observation of all sampled states, vmapped together).
 
 from __future__ import annotations
 
+import collections
 import csv
 import os
 import pathlib
@@ -90,7 +91,7 @@ def _flags(value: int, enum_type, prefix: str) -> set[str]:
   return {
     name.removeprefix(prefix).lower()
     for name, bit in enum_type.__members__.items()
-    if not name.startswith(prefix + "N") and int(value) & int(bit)
+    if name.startswith(prefix) and int(value) & int(bit)
   }
 
 
@@ -144,39 +145,61 @@ def _fmt(v) -> str:
   return s if arr.size == 1 else f"[{s}]"
 
 
+_OBJ = {
+  "body": mujoco.mjtObj.mjOBJ_BODY,
+  "jnt": mujoco.mjtObj.mjOBJ_JOINT,
+  "dof": mujoco.mjtObj.mjOBJ_JOINT,  # a dof is named by its joint (and its index in it)
+  "geom": mujoco.mjtObj.mjOBJ_GEOM,
+  "actuator": mujoco.mjtObj.mjOBJ_ACTUATOR,
+  "sensor": mujoco.mjtObj.mjOBJ_SENSOR,
+}
+
+
+def _row_names(m: mujoco.MjModel, obj: str) -> list[str]:
+  if obj == "dof":
+    names, seen = [], collections.Counter()
+    for j in m.dof_jntid:
+      n = mujoco.mj_id2name(m, _OBJ["dof"], j) or f"#{j}"
+      names.append(f"{n}.{seen[n]}" if m.jnt_type[j] in (0, 1) else n)  # free, ball: several
+      seen[n] += 1
+    return names
+  count = {"body": m.nbody, "jnt": m.njnt, "geom": m.ngeom, "actuator": m.nu, "sensor": m.nsensor}
+  return [mujoco.mj_id2name(m, _OBJ[obj], i) or f"#{i}" for i in range(count[obj])]
+
+
 def model_diffs(a: mujoco.MjModel, b: mujoco.MjModel) -> tuple[list[str], list[str]]:
-  """(short, detailed) lists of counts and model arrays that differ between a and b."""
+  """(short, detailed) lists of counts and model arrays that differ between a and b.
+
+  Rows are matched by name (a dof by its joint's), so an object added to one model (e.g. a
+  mocap target body) does not shift the comparison; objects in only one model are listed.
+  """
   short, detail = [], []
   for c in COUNTS:
     if getattr(a, c) != getattr(b, c):
       short.append(f"{c} {getattr(a, c)}/{getattr(b, c)}")
+  for obj in ("body", "jnt", "geom", "actuator", "sensor"):
+    na, nb = _row_names(a, obj), _row_names(b, obj)
+    only_a, only_b = sorted(set(na) - set(nb)), sorted(set(nb) - set(na))
+    if only_a or only_b:
+      detail.append(f"{obj} only in dm_control: {only_a}; only in Playground: {only_b}")
   for f in MODEL_FIELDS:
-    va, vb = np.asarray(getattr(a, f)), np.asarray(getattr(b, f))
-    if va.shape != vb.shape:
-      continue  # counted above
-    close = np.isclose(va, vb, rtol=1e-6, atol=1e-9)
-    if close.all():
-      continue
-    rows = np.unique(np.nonzero(~close)[0]) if va.ndim > 1 else np.nonzero(~close)[0]
     obj = f.split("_")[0]
-    obj_type = {
-      "body": mujoco.mjtObj.mjOBJ_BODY,
-      "jnt": mujoco.mjtObj.mjOBJ_JOINT,
-      "dof": mujoco.mjtObj.mjOBJ_DOF,
-      "geom": mujoco.mjtObj.mjOBJ_GEOM,
-      "actuator": mujoco.mjtObj.mjOBJ_ACTUATOR,
-      "sensor": mujoco.mjtObj.mjOBJ_SENSOR,
-    }[obj]
-    if obj == "dof":
-      labels = [mujoco.mj_id2name(a, mujoco.mjtObj.mjOBJ_JOINT, a.dof_jntid[r]) for r in rows]
-    else:
-      labels = [mujoco.mj_id2name(a, obj_type, r) for r in rows]
-    labels = [lab or f"#{r}" for lab, r in zip(labels, rows, strict=True)]
-    short.append(f"{f}({len(rows)})")
-    for r, lab in zip(rows[:6], labels[:6], strict=False):
-      detail.append(f"{f}[{lab}]: {_fmt(va[r])} / {_fmt(vb[r])}")
-    if len(rows) > 6:
-      detail.append(f"{f}: ... {len(rows) - 6} more")
+    na, nb = _row_names(a, obj), _row_names(b, obj)
+    ib = {n: i for i, n in enumerate(nb)}
+    common = [(i, ib[n], n) for i, n in enumerate(na) if n in ib]
+    va, vb = np.asarray(getattr(a, f)), np.asarray(getattr(b, f))
+    bad = [
+      (i, j, n)
+      for i, j, n in common
+      if va[i].shape != vb[j].shape or not np.allclose(va[i], vb[j], rtol=1e-6, atol=1e-9)
+    ]
+    if not bad:
+      continue
+    short.append(f"{f}({len(bad)})")
+    for i, j, n in bad[:6]:
+      detail.append(f"{f}[{n}]: {_fmt(va[i])} / {_fmt(vb[j])}")
+    if len(bad) > 6:
+      detail.append(f"{f}: ... {len(bad) - 6} more")
   return short, detail
 
 
@@ -212,18 +235,32 @@ def capture(physics, pg_model) -> dict[str, np.ndarray]:
     "qvel": d.qvel.copy(),
     "warm": d.qacc_warmstart.copy(),
     "mocap": target_mocap(physics, pg_model),
+    "ncon": np.array(d.ncon),
   }
 
 
-def perturb(task: str, physics, rng: np.random.Generator) -> bool:
-  """Moves a sparse-reward task's post-step state to where its reward is often 1 (else False).
+# Target speeds of the move tasks (dm_control's constants), for perturb().
+_SPEED = {
+  "hopper_hop": 2.0,
+  "walker_walk": 1.0,
+  "walker_run": 8.0,
+  "humanoid_walk": 1.0,
+  "humanoid_run": 10.0,
+}
 
-  Random actions almost never earn these rewards, so half the sampled states are nudged:
-  cartpole near upright, finger_spin's spinner at a large negative velocity, finger_turn's
-  target (a model site in dm_control) within 0 to 2 target radii of the fingertip.
+
+def perturb(task: str, physics, rng: np.random.Generator) -> None:
+  """Moves a pre-step state to where the task's reward is often far from 0.
+
+  Random actions almost never earn these rewards (a fallen hopper, walker or humanoid scores
+  about 0), so half the sampled states are nudged: cartpole near upright; finger_spin's spinner
+  at a large negative velocity; finger_turn's target (a model site in dm_control) within 0 to 2
+  target radii of the fingertip; hopper, walker, humanoid to the model's standing pose (qpos0,
+  joints jittered) with a forward speed around the task's target. fish_swim is left alone.
   """
   m, d = physics.model.ptr, physics.data.ptr
-  if task.startswith("cartpole_"):
+  domain = task.split("_", 1)[0]
+  if domain == "cartpole":
     d.qpos[0] = rng.uniform(-0.3, 0.3)
     d.qpos[1:] = rng.normal(0.0, 0.05, size=m.nq - 1)
   elif task == "finger_spin":
@@ -235,18 +272,21 @@ def perturb(task: str, physics, rng: np.random.Generator) -> bool:
     m.site_pos[site, [0, 2]] = d.site_xpos[m.site("tip").id, [0, 2]] + offset * np.array(
       [np.cos(angle), np.sin(angle)]
     )
-  else:
-    return False
-  physics.forward()
-  return True
+  elif domain in ("hopper", "walker", "humanoid"):
+    first = 7 if domain == "humanoid" else 3  # the free joint / the planar root stay as built
+    d.qpos[:] = m.qpos0
+    d.qpos[first:] += rng.normal(0.0, 0.05, size=m.nq - first)
+    d.qvel[:] = rng.normal(0.0, 0.1, size=m.nv)
+    speed = _SPEED.get(task, 0.5)
+    d.qvel[0] = rng.uniform(0.0, 2.0 * speed)
 
 
 def dm_samples(task: str, pg_model) -> dict:
   """Random-action rollouts in dm_control; the pre/post states, actions, rewards, observations.
 
   ``reward_step``/``post_step`` are what dm_control's step returned; ``post``, ``reward`` and
-  ``obs`` are the state and dm_control's task functions there after ``perturb`` (which moves
-  the odd samples of sparse tasks).
+  ``obs`` are the state and dm_control's task functions there after ``physics.forward()``.
+  The odd samples' pre-step states are moved by ``perturb`` first.
   """
   domain, dm_task = task.split("_", 1)
   pre, post_step, post, actions, r_step, rewards, obs = [], [], [], [], [], [], []
@@ -259,17 +299,21 @@ def dm_samples(task: str, pg_model) -> dict:
       a = rng.uniform(spec.minimum, spec.maximum).astype(np.float32)
       sampled = t in SAMPLE_STEPS
       if sampled:
+        if SAMPLE_STEPS.index(t) % 2:
+          perturb(task, env.physics, rng)
+          env.physics.forward()
         pre.append(capture(env.physics, pg_model))
       ts = env.step(a)
       if sampled:
         r_step.append(float(ts.reward))
         post_step.append(capture(env.physics, pg_model))
-        observation = ts.observation
-        if SAMPLE_STEPS.index(t) % 2 and perturb(task, env.physics, rng):
-          observation = env.task.get_observation(env.physics)
+        # Recompute everything at the post state, as mjx.forward does on the Playground side
+        # (dm_control's step leaves acceleration-stage sensors such as touch one substep old).
+        env.physics.forward()
         post.append(capture(env.physics, pg_model))
         actions.append(a)
         rewards.append(float(env.task.get_reward(env.physics)))
+        observation = env.task.get_observation(env.physics)
         obs.append({k: np.asarray(v, dtype=float).ravel() for k, v in observation.items()})
   stack = lambda states: {k: np.stack([s[k] for s in states]) for k in states[0]}  # noqa: E731
   return {
@@ -357,7 +401,7 @@ def match_layout(dm_obs: list[dict], pg_obs: np.ndarray) -> tuple[str, list[str]
   """
   keys = list(dm_obs[0])
   d = pg_obs.shape[1]
-  expected, pos, found, detail = 0, [], [], []
+  expected, pos, found, detail, worst = 0, [], [], [], []
   for k in keys:
     block = np.stack([o[k] for o in dm_obs])
     n = block.shape[1]
@@ -374,12 +418,14 @@ def match_layout(dm_obs: list[dict], pg_obs: np.ndarray) -> tuple[str, list[str]
       + ("" if ok else " NO MATCH")
     )
     if not ok and errs:
-      for i in range(min(3, len(dm_obs))):
+      per_state = np.max(np.abs(pg_obs[:, best : best + n] - block) / (1 + np.abs(block)), axis=1)
+      for i in np.argsort(-per_state)[:3]:
         detail.append(f"  state {i}: dm {_fmt(block[i])} pg {_fmt(pg_obs[i, best : best + n])}")
     pos.append((best if ok else None, k))
+    worst.append(err)
     found.append(bool(ok))
     expected += n
-  notes = [f"{k} differs" for (p, k) in pos if p is None]
+  notes = [f"{k} differs ({e:.2g})" for (p, k), e in zip(pos, worst, strict=True) if p is None]
   order = [k for p, k in sorted((p, k) for p, k in pos if p is not None)]
   if order != [k for p, k in pos if p is not None]:
     notes.append("order " + ",".join(order))
@@ -421,7 +467,8 @@ def compare_task(task: str) -> dict[str, str]:
   row["solver iter/ls"] = eq_or(od["solver"], op["solver"])
   odiff = opt_diffs(mdm, mpg)
   row["other options"] = "; ".join(odiff) or "="
-  mass = float(np.sum(mdm.body_mass)), float(np.sum(mpg.body_mass))
+  # Mocap bodies (Playground's targets) are fixed in space: their mass has no effect.
+  mass = tuple(float(np.sum(m.body_mass[m.body_mocapid < 0])) for m in (mdm, mpg))
   row["total mass"] = "=" if np.isclose(*mass, rtol=1e-6) else f"{mass[0]:.4g} / {mass[1]:.4g}"
   mshort, mdetail = model_diffs(mdm, mpg)
   row["model arrays"] = "; ".join(mshort) or "="
@@ -443,7 +490,8 @@ def compare_task(task: str) -> dict[str, str]:
   row["dr_stale"] = f"{np.abs(pg['r_step'] - pg['r_fwd']).max():.1e}"
   row["dobs_stale"] = f"{np.abs(pg['obs_step'] - pg['obs_fwd']).max():.1e}"
   row["dqpos_one_step"] = f"{np.abs(pg['qpos_step'] - s['post_step']['qpos']).max():.1e}"
-  row["dqpos_C_pg_model"] = f"{np.abs(native_step_qpos(env, s) - s['post_step']['qpos']).max():.1e}"
+  q_c = native_step_qpos(env, s)
+  row["dqpos_C_pg_model"] = f"{np.abs(q_c - s['post_step']['qpos']).max():.1e}"
   row["dm r>0"] = f"{int(np.sum(s['reward'] > 0))}/{len(s['reward'])}"
 
   print(
@@ -462,6 +510,11 @@ def compare_task(task: str) -> dict[str, str]:
   print(f"  pg r, same state {r4(pg['r_same'])}")
   print(f"  dm r, step       {r4(s['reward_step'])}")
   print(f"  pg r, step       {r4(pg['r_step'])}")
+  dq_mjx = np.abs(pg["qpos_step"] - s["post_step"]["qpos"]).max(axis=1)
+  dq_c = np.abs(q_c - s["post_step"]["qpos"]).max(axis=1)
+  print(f"  dm contacts, pre {s['pre']['ncon'].tolist()}")
+  print(f"  dqpos MJX        {[f'{x:.0e}' for x in dq_mjx]}")
+  print(f"  dqpos C pg model {[f'{x:.0e}' for x in dq_c]}")
   stale = np.abs(pg["obs_step"] - pg["obs_fwd"]).max(axis=0)
   print(f"  pg obs entries stale after step (|d| > 1e-6): {np.nonzero(stale > 1e-6)[0].tolist()}")
   print(f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
