@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerates this directory's outputs; run from the repository root (CPU only, ~20-30 min on 2 cores).
+# Regenerates this directory's outputs; run from the repository root (CPU only; about 15 min on 2 busy cores).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 export MUJOCO_GL=disable JAX_PLATFORMS=cpu
