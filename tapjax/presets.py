@@ -34,7 +34,15 @@ PAPER_BUDGETS: dict[str, Budget] = {
 }
 """Steps per seed and evaluation interval by environment (the task name's first word)."""
 
-UNAVAILABLE: dict[str, str] = {}
+_NO_COLLISION = "mjx.put_model refuses DeepMind's model: ({}, box) collisions not implemented"
+UNAVAILABLE: dict[str, str] = {
+  "dog_stand": _NO_COLLISION.format("ellipsoid"),
+  "dog_walk": _NO_COLLISION.format("ellipsoid"),
+  "dog_trot": _NO_COLLISION.format("ellipsoid"),
+  "dog_run": _NO_COLLISION.format("ellipsoid"),
+  "dog_fetch": _NO_COLLISION.format("cylinder"),
+  "fish_upright": _NO_COLLISION.format("ellipsoid"),
+}
 """Tasks of the paper's environments that MJX cannot simulate, with what MJX said when given
 DeepMind's model (measured: experiments/playground_vs_dmc/unavailable.py)."""
 
