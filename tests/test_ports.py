@@ -204,7 +204,7 @@ def test_run_reward_is_dm_controls():
   for _ in range(40):
     ts = dm.step(rng.uniform(spec.minimum, spec.maximum))
     data = dm.physics.data
-    upright, move = port._reward_terms(
+    upright, move = port.reward_terms(
       SimpleNamespace(xmat=data.xmat.reshape(-1, 3, 3), sensordata=data.sensordata)
     )
     np.testing.assert_allclose(float(upright * move), ts.reward, atol=1e-6)

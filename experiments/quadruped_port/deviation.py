@@ -80,7 +80,7 @@ def main() -> None:
       ours, theirs = split_parts(state.obs), split_parts(dm_obs)
       dev = {p: float(np.abs(ours[p] - theirs[p]).max()) for p in ours}
       dev["reward"] = abs(float(state.reward) - ts.reward)
-      up, move = run._reward_terms(state.data)
+      up, move = run.reward_terms(state.data)
       dev["reward_run"] = abs(float(up * move) - run_task.get_reward(physics))
       for p in parts:
         if dev[p] > worst[p][0]:

@@ -210,7 +210,7 @@ class Quadruped(mjx_env.MjxEnv):
     # against dm_control's.
     data = _sync_pos_vel(self.mjx_model, data)
     data = data.replace(qacc=data.qacc.at[:3].set(self.mjx_model.opt.gravity))
-    up, move = self._reward_terms(data)
+    up, move = self.reward_terms(data)
     metrics = {"reward/upright": up, "reward/move": move}
     return mjx_env.State(data, self._get_obs(data), jnp.zeros(()), jnp.zeros(()), metrics, {})
 
@@ -218,22 +218,10 @@ class Quadruped(mjx_env.MjxEnv):
     ctrl = self._ctrl_low + (action + 1) * 0.5 * (self._ctrl_high - self._ctrl_low)
     data = mjx_env.step(self.mjx_model, state.data, ctrl, self.n_substeps)
     data = _sync_pos_vel(self.mjx_model, data)
-    up, move = self._reward_terms(data)
+    up, move = self.reward_terms(data)
     metrics = {"reward/upright": up, "reward/move": move}
     obs = self._get_obs(data)
     return mjx_env.State(data, obs, up * move, jnp.zeros(()), metrics, state.info)
-
-  def obs_parts(self, obs: jax.Array) -> dict[str, jax.Array]:
-    """dm_control's observation dict (its keys and order) from a flat observation [78]."""
-    sizes = {
-      "egocentric_state": 2 * len(self._hinge_qpos) + self._mj_model.na,
-      "torso_velocity": len(self._velocimeter),
-      "torso_upright": 1,
-      "imu": len(self._imu),
-      "force_torque": len(self._force_torque),
-    }
-    ends = np.cumsum(list(sizes.values()))
-    return {k: obs[..., e - n : e] for (k, n), e in zip(sizes.items(), ends, strict=True)}
 
   def _get_obs(self, data: mjx.Data) -> jax.Array:
     return jnp.concatenate(
@@ -248,8 +236,10 @@ class Quadruped(mjx_env.MjxEnv):
       ]
     )
 
-  def _reward_terms(self, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
-    """dm_control's ``_upright_reward`` (deviation 0) and ``Move``'s move reward."""
+  def reward_terms(self, data: Any) -> tuple[jax.Array, jax.Array]:
+    """dm_control's ``_upright_reward`` (deviation 0) and ``Move``'s move reward, whose
+    product is the reward, from ``data.xmat`` and ``data.sensordata`` (of mjx.Data or host
+    arrays)."""
     upright = reward.tolerance(
       data.xmat[self._torso_id, 2, 2],
       bounds=(1.0, float("inf")),
