@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import csv
 import functools
-import json
 import os
 import warnings
 from pathlib import Path
@@ -29,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from tapjax import checkpoint, priors, shaping, sweep
-from tapjax.config import TrainConfig, resolve
+from tapjax.config import TrainConfig
 from tapjax.errors import TapjaxError
 
 GL_PACKAGES = "apt-get install libegl1 libgl1-mesa-dri"
@@ -55,19 +54,7 @@ class Video(NamedTuple):
 
 def run_config(run_dir: Path) -> TrainConfig:
   """The resolved config of the run in ``run_dir`` (one run: a sweep's grid point, not its top)."""
-  path = run_dir / "config.json"
-  if not path.is_file():
-    raise TapjaxError(f"{run_dir}: no config.json there (not a tapjax run directory)")
-  try:
-    config = resolve(TrainConfig.from_dict(json.loads(path.read_text())))
-  except (json.JSONDecodeError, TypeError) as e:
-    raise TapjaxError(f"{run_dir}: config.json is unreadable ({e})") from e
-  if config.sweep:
-    first = sweep.points(config)[0].name
-    raise TapjaxError(
-      f"{run_dir} is a --sweep run; pass one of its grid points, e.g. {run_dir / first}"
-    )
-  return config
+  return priors.read_run_config(run_dir, str(run_dir))
 
 
 def saved_steps(run_dir: Path) -> tuple[list[int], list[int]]:

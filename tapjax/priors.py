@@ -60,23 +60,30 @@ def seed_map(num_seeds: int, num_prior_seeds: int, prior_seed: int) -> tuple[int
   return tuple((i + 1) % num_prior_seeds for i in range(num_seeds))
 
 
-def prior_config(config: TrainConfig) -> tuple[Path, TrainConfig]:
-  run_dir = Path(config.prior)
+def read_run_config(run_dir: Path, label: str) -> TrainConfig:
+  """The resolved config of the run in ``run_dir``: one run (a sweep's grid point, not the
+  sweep's top directory). Errors begin with ``label`` (``--prior D``, or ``D``)."""
   path = run_dir / "config.json"
-  if not path.exists():
-    raise TapjaxError(f"--prior {run_dir}: no config.json there (not a tapjax run directory)")
+  if not path.is_file():
+    raise TapjaxError(f"{label}: no config.json there (not a tapjax run directory)")
   try:
-    prior = resolve(TrainConfig.from_dict(json.loads(path.read_text())))
+    config = resolve(TrainConfig.from_dict(json.loads(path.read_text())))
   except (json.JSONDecodeError, TypeError) as e:
-    raise TapjaxError(f"--prior {run_dir}: config.json is unreadable ({e})") from e
-  if prior.sweep:
+    raise TapjaxError(f"{label}: config.json is unreadable ({e})") from e
+  if config.sweep:
     from tapjax.sweep import points
 
     raise TapjaxError(
-      f"--prior {run_dir} is a --sweep run; pass one of its grid points, e.g. "
-      f"{run_dir / points(prior)[0].name}"
+      f"{label} is a --sweep run; pass one of its grid points, e.g. "
+      f"{run_dir / points(config)[0].name}"
     )
-  return run_dir, prior
+  return config
+
+
+def prior_config(config: TrainConfig) -> tuple[Path, TrainConfig]:
+  """The ``--prior`` run's directory and config."""
+  run_dir = Path(config.prior)
+  return run_dir, read_run_config(run_dir, f"--prior {run_dir}")
 
 
 def check_compatible(config: TrainConfig, prior: TrainConfig) -> None:

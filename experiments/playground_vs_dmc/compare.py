@@ -103,6 +103,12 @@ def opt_summary(m: mujoco.MjModel) -> dict[str, str]:
   }
 
 
+FLAG_FIELDS = {
+  "disableflags": ("disable", mujoco.mjtDisableBit, "mjDSBL_"),
+  "enableflags": ("enable", mujoco.mjtEnableBit, "mjENBL_"),
+}
+
+
 def opt_diffs(a: mujoco.MjModel, b: mujoco.MjModel) -> list[str]:
   """mjOption fields (besides the ones with their own column) that differ, as 'name a/b'."""
   out = []
@@ -111,23 +117,12 @@ def opt_diffs(a: mujoco.MjModel, b: mujoco.MjModel) -> list[str]:
     va, vb = getattr(a.opt, n), getattr(b.opt, n)
     if callable(va):
       continue
-    if n == "disableflags":
-      fa = _flags(va, mujoco.mjtDisableBit, "mjDSBL_")
-      fb = _flags(vb, mujoco.mjtDisableBit, "mjDSBL_")
+    if n in FLAG_FIELDS:  # "disable +eulerdamp": b sets a flag that a does not
+      word, bits, prefix = FLAG_FIELDS[n]
+      fa, fb = _flags(va, bits, prefix), _flags(vb, bits, prefix)
       if fa != fb:
-        out.append(
-          "disable "
-          + " ".join([f"-{f}" for f in sorted(fa - fb)] + [f"+{f}" for f in sorted(fb - fa)])
-        )
-      continue
-    if n == "enableflags":
-      fa = _flags(va, mujoco.mjtEnableBit, "mjENBL_")
-      fb = _flags(vb, mujoco.mjtEnableBit, "mjENBL_")
-      if fa != fb:
-        out.append(
-          "enable "
-          + " ".join([f"-{f}" for f in sorted(fa - fb)] + [f"+{f}" for f in sorted(fb - fa)])
-        )
+        changes = [f"-{f}" for f in sorted(fa - fb)] + [f"+{f}" for f in sorted(fb - fa)]
+        out.append(f"{word} {' '.join(changes)}")
       continue
     if n == "cone":
       va = _enum(mujoco.mjtCone, va, "mjCONE_")
