@@ -6,7 +6,8 @@
 3 calls after a warm-up call; ``tapjax_env`` is tapjax's env (which also draws a fresh reset
 state every step), ``playground_step`` the task's bare ``step`` (quadruped_walk only). The
 sibling rows are measured in the same run because this machine's speed drifts 25-40%; the
-tasks are interleaved over two rounds for the same reason. Writes ``bench.csv``.
+tasks are interleaved over two rounds for the same reason. Writes ``bench.csv`` (with the
+1-minute load average after each row; ``bench_loaded.csv`` is an earlier run under load 4-6).
 """
 
 from __future__ import annotations
@@ -34,9 +35,10 @@ def main() -> None:
       rates = {k: f"{v:.0f}" for k, v in result.items()}
       row = {"round": round_, "task": task, "envs": 10, **rates}
       row["wall_s"] = f"{time.perf_counter() - t0:.0f}"
+      row["load_1min"] = f"{os.getloadavg()[0]:.1f}"  # other jobs on this shared machine
       rows.append(row)
       print(row, flush=True)
-  fields = ["round", "task", "envs", "tapjax_env", "playground_step", "wall_s"]
+  fields = ["round", "task", "envs", "tapjax_env", "playground_step", "wall_s", "load_1min"]
   with open(OUT / "bench.csv", "w", newline="") as f:
     writer = csv.DictWriter(f, fields)
     writer.writeheader()
