@@ -22,12 +22,16 @@ seen over a 1000-step random-action rollout (experiments/quadruped_port/deviatio
   and a contact made a substep apart changes the force sensors, so about 10x looser.
 """
 
+import sys
 from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+
+if sys.version_info >= (3, 13):  # the ranges leave dm-control out there (no labmaze wheel)
+  pytest.importorskip("dm_control", reason="dm-control is not installed (Python >= 3.13)")
 from dm_control import suite  # after tests/conftest.py imported tapjax, which sets MUJOCO_GL
 from dm_control.suite import quadruped as dm_quadruped
 from dm_control.utils import rewards as dm_rewards
