@@ -38,25 +38,6 @@ TINY_FLAGS = [
 ]
 
 
-def test_short_cli_run_writes_complete_run_dir(tmp_path, capsys):
-  out = tmp_path / "run"
-  main(["train", *TINY_FLAGS, "--out", str(out)])
-  assert "final eval return" in capsys.readouterr().out
-  for name in ("config.json", "evals.csv", "metrics.csv", "learning_curve.png", "summary.json"):
-    assert (out / name).is_file(), name
-  config = json.loads((out / "config.json").read_text())
-  assert config["seeds"] == 2 and config["shaping"] == "tap-self"
-  with (out / "evals.csv").open() as f:
-    rows = list(csv.DictReader(f))
-  assert [r["step"] for r in rows] == ["0", "0", "40", "40", "80", "80"]
-  assert set(rows[0]) == {"step", "seed", "return", "wall_time"}
-  with (out / "metrics.csv").open() as f:
-    metrics = list(csv.DictReader(f))
-  assert len(metrics) == 4 * 2
-  assert {"critic_loss", "actor_loss", "q_mean", "shaping_mean", "nan_resets"} <= set(metrics[0])
-  assert (out / "checkpoints" / "80").is_dir()
-
-
 BAD = [
   (["--task", "nope"], "unknown task 'nope'; valid tasks:"),
   (["--algo", "ppo"], "unknown algo 'ppo'; valid: td3"),
@@ -111,7 +92,7 @@ def _seed_mean(rows, column):
   return {k: sum(v) / len(v) for k, v in by_step.items()}
 
 
-def test_run_without_out_names_a_fresh_dir_says_what_it_does_and_logs_tensorboard(
+def test_short_run_without_out_writes_a_complete_fresh_run_dir_and_tensorboard(
   tmp_path, monkeypatch, capsys
 ):
   monkeypatch.chdir(tmp_path)
@@ -119,12 +100,26 @@ def test_run_without_out_names_a_fresh_dir_says_what_it_does_and_logs_tensorboar
   captured = capsys.readouterr()
   (run_dir,) = (tmp_path / "runs").iterdir()
   assert run_dir.name.startswith("cartpole_balance-td3-tap-self-")
+  # The complete run directory.
+  assert "final eval return: mean " in captured.out
+  for name in ("config.json", "evals.csv", "metrics.csv", "learning_curve.png", "summary.json"):
+    assert (run_dir / name).is_file(), name
+  config = json.loads((run_dir / "config.json").read_text())
+  assert config["seeds"] == 2 and config["shaping"] == "tap-self"
+  assert config["out"] == f"runs/{run_dir.name}"
+  with (run_dir / "evals.csv").open() as f:
+    rows = list(csv.DictReader(f))
+  assert [r["step"] for r in rows] == ["0", "0", "40", "40", "80", "80"]
+  assert set(rows[0]) == {"step", "seed", "return", "wall_time"}
+  assert (run_dir / "checkpoints" / "80").is_dir()
   assert f"tapjax: writing to runs/{run_dir.name}" in captured.err
   assert "tapjax: compiling td3 tap-self on cartpole_balance for 2 member(s)" in captured.err
   assert "tapjax: compiled in " in captured.err
   # Without the bar, each evaluation's line carries the loss and Q of the chunk before it.
   with (run_dir / "metrics.csv").open() as f:
     metrics = list(csv.DictReader(f))
+  assert len(metrics) == 4 * 2
+  assert {"critic_loss", "actor_loss", "q_mean", "shaping_mean", "nan_resets"} <= set(metrics[0])
   loss, q = _seed_mean(metrics, "critic_loss"), _seed_mean(metrics, "q_mean")
   assert "step 80: eval mean " in captured.out
   assert f"critic loss {loss[80]:.3g}, mean Q {q[80]:.3g}" in captured.out

@@ -260,6 +260,15 @@ def _max_deviation(obs, reward, timesteps):
   return worst
 
 
+def _step_both(rig, state, envs, actions, worst):
+  """One control step of the port (from ``state``) and of each dm_control env, same command;
+  ``worst`` updated with this step's largest deviation per part."""
+  state, transition, info = rig(state, actions)
+  timesteps = [e.step(c) for e, c in zip(envs, rig.dm_control(actions), strict=True)]
+  step_worst = _max_deviation(transition.obs_t, transition.r_t, timesteps)
+  return state, transition, info, {k: max(worst[k], step_worst[k]) for k in worst}
+
+
 def test_resynced_steps_match_dm_control(rig):
   """Each step from dm_control's exact state: one control step of both, same command."""
   envs, _ = _dm_envs([10, 11])
@@ -268,11 +277,9 @@ def test_resynced_steps_match_dm_control(rig):
   state = rig.state
   for _ in range(RESYNC_STEPS):
     actions = rng.uniform(-1, 1, (N_ENVS, 12))
-    state, transition, info = rig(rig.set_physics(state, [e.physics for e in envs]), actions)
+    synced = rig.set_physics(state, [e.physics for e in envs])
+    state, _, info, worst = _step_both(rig, synced, envs, actions, worst)
     assert bool(info.valid.all()) and not bool(info.truncated.any())
-    timesteps = [e.step(c) for e, c in zip(envs, rig.dm_control(actions), strict=True)]
-    step_worst = _max_deviation(transition.obs_t, transition.r_t, timesteps)
-    worst = {k: max(worst[k], step_worst[k]) for k in worst}
   print("re-synced largest deviations:", worst)
   for part, tol in RESYNC_TOL.items():
     assert worst[part] <= tol, (part, worst[part], tol)
@@ -292,12 +299,9 @@ def test_free_rollout_stays_close(rig):
   worst = dict.fromkeys(FREE_TOL, 0.0)
   for t in range(FREE_STEPS):
     actions = rng.uniform(-1, 1, (N_ENVS, 12))
-    state, transition, info = rig(state, actions)
+    state, transition, info, worst = _step_both(rig, state, envs, actions, worst)
     assert bool(info.valid.all()) and bool(jnp.isfinite(transition.obs_t).all())
     assert (np.asarray(state.t) == t + 1).all()
-    timesteps = [e.step(c) for e, c in zip(envs, rig.dm_control(actions), strict=True)]
-    step_worst = _max_deviation(transition.obs_t, transition.r_t, timesteps)
-    worst = {k: max(worst[k], step_worst[k]) for k in worst}
   print("free-running largest deviations:", worst)
   for part, tol in FREE_TOL.items():
     assert worst[part] <= tol, (part, worst[part], tol)
