@@ -18,7 +18,6 @@ TAP_CRITICS = ("min", "q1")
 # new method or task appears there without touching this file). None of them imports this module.
 from tapjax.agents import ALGOS  # noqa: E402
 from tapjax.envs import TASKS  # noqa: E402
-from tapjax.presets import UNAVAILABLE  # noqa: E402
 from tapjax.shaping import METHODS  # noqa: E402
 from tapjax.shaping.hurl import HEURISTICS as HURL_HEURISTICS  # noqa: E402
 
@@ -198,11 +197,8 @@ def validate(config: TrainConfig) -> None:
   """Raises a one-line ``TapjaxError`` naming the bad field and what is valid. The shaping
   method's own flags are checked by its module (``tapjax.shaping.validate``)."""
   from tapjax import shaping
-  from tapjax.agents import ALGOS
   from tapjax.envs import task_spec
 
-  if config.task in UNAVAILABLE:
-    raise TapjaxError(f"--task {config.task} is not available: {UNAVAILABLE[config.task]}")
   task_spec(config.task)
   if config.algo not in ALGOS:
     raise TapjaxError(f"unknown algo {config.algo!r}; valid: {', '.join(ALGOS)}")

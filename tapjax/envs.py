@@ -24,6 +24,7 @@ from flax import struct
 
 from tapjax import ports
 from tapjax.errors import TapjaxError
+from tapjax.presets import UNAVAILABLE
 
 
 class TaskSpec(NamedTuple):
@@ -79,7 +80,10 @@ TASKS: dict[str, TaskSpec] = {
 
 
 def task_spec(task: str) -> TaskSpec:
-  """Looks up a task by its snake_case name, or raises a one-line error listing valid names."""
+  """Looks up a task by its snake_case name, or raises a one-line error: what MJX said for a
+  paper task it cannot simulate, else the valid names."""
+  if task in UNAVAILABLE:
+    raise TapjaxError(f"--task {task} is not available: {UNAVAILABLE[task]}")
   if task not in TASKS:
     raise TapjaxError(f"unknown task {task!r}; valid tasks: {', '.join(sorted(TASKS))}")
   return TASKS[task]

@@ -7,6 +7,11 @@ import jax
 import jax.numpy as jnp
 
 
+def eval_keys(seed: chex.Array, episodes: int) -> chex.Array:
+  """The reset keys [episodes, 2] of a seed's evaluation episodes (key seed+100)."""
+  return jax.random.split(jax.random.PRNGKey(seed + 100), episodes)
+
+
 def make_evaluate(env, act, episodes: int):
   """Returns ``evaluate(actor_params, seed) -> returns [episodes]`` for one seed (vmap over seeds).
 
@@ -15,8 +20,7 @@ def make_evaluate(env, act, episodes: int):
   """
 
   def evaluate(actor_params, seed: chex.Array) -> chex.Array:
-    keys = jax.random.split(jax.random.PRNGKey(seed + 100), episodes)
-    states = jax.vmap(env.reset)(keys)
+    states = jax.vmap(env.reset)(eval_keys(seed, episodes))
 
     def body(carry, _):
       states, ret, alive = carry

@@ -129,9 +129,10 @@ def first_episode(config: TrainConfig, actor_params: Any, seed: int, episodes: i
   """Episode 0 of ``make_evaluate``'s ``episodes`` for run seed ``seed`` (its initial state):
   the host-side list of Playground states while it scores, and its return."""
   from tapjax.envs import make_env
+  from tapjax.evaluate import eval_keys
 
   env = make_env(config.task, config.episode_length)
-  key = jax.random.split(jax.random.PRNGKey(seed + 100), episodes)[0]
+  key = eval_keys(seed, episodes)[0]
   act = priors.prior_agent(config).act
   episode = jax.jit(functools.partial(rollout, env, act))(actor_params, key)
   pipelines, rewards, alive = jax.device_get(episode)
