@@ -15,7 +15,7 @@ from pathlib import Path
 
 from tapjax import __version__
 
-USAGE = """usage: tapjax {train,tasks,maze,bench,eval} ...   (tapjax --version: the versions in use)
+USAGE = """usage: tapjax {train,tasks,maze,bench,eval,report} ...   (tapjax --version: versions)
 
   tapjax train [--task T --algo A --shaping S --seeds N --steps K --out DIR ...]
                                   train (see `tapjax train --help` for every flag)
@@ -34,6 +34,9 @@ USAGE = """usage: tapjax {train,tasks,maze,bench,eval} ...   (tapjax --version: 
   tapjax eval RUN_DIR [--step S] [--seed I] [--episodes N]
        [--video F.mp4 [--camera C] [--width W --height H]]
                                   a saved policy's returns per episode; --video renders one
+  tapjax report RUN_DIR... [--out DIR] [--threshold T] [--baseline NAME]
+                                  statistics of runs: curves, final / AUC / steps to T as mean
+                                  and IQM with bootstrap CIs, tests against the baseline
 """
 
 # Paragraphs without line breaks: the terminal wraps them (tyro keeps hard breaks as they are).
@@ -249,6 +252,12 @@ def cmd_eval(argv: list[str]) -> None:
   eval_main(argv)
 
 
+def cmd_report(argv: list[str]) -> None:
+  from tapjax.report import main as report_main
+
+  report_main(argv)
+
+
 def cmd_maze(argv: list[str]) -> None:
   from tapjax.maze import maze_main
 
@@ -269,6 +278,7 @@ def main(argv: list[str] | None = None) -> None:
     "maze": cmd_maze,
     "bench": cmd_bench,
     "eval": cmd_eval,
+    "report": cmd_report,
   }
   if argv[0] not in commands:
     _fail(f"unknown command {argv[0]!r}; valid: {', '.join(commands)}")

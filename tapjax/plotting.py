@@ -1,4 +1,6 @@
-"""Learning curves: mean over seeds with a 95% confidence band (Student t)."""
+"""Learning curves: the mean over seeds with a 95% bootstrap band (rliable's percentile
+bootstrap over seeds), clipped to the return's range; with fewer than ``SEED_LINES`` seeds, each
+seed's own curve too (a band from two or three seeds says little)."""
 
 from __future__ import annotations
 
@@ -8,83 +10,67 @@ from typing import Any
 
 import numpy as np
 
+from tapjax import stats
 
-def mean_ci(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float]:
-  """Mean and half-width of the t-based confidence interval of the mean over seeds."""
-  from scipy import stats
-
-  values = np.asarray(values, float)
-  n = len(values)
-  if n < 2:
-    return float(values.mean()), 0.0
-  half = stats.t.ppf(0.5 + confidence / 2, n - 1) * values.std(ddof=1) / np.sqrt(n)
-  return float(values.mean()), float(half)
+SEED_LINES = 5
 
 
-def curve(rows: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-  """(steps, mean, ci half-width) from eval rows with keys step, seed, return."""
-  by_step = defaultdict(list)
+def per_seed(rows: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+  """(steps, returns [seeds, steps]) of eval rows with keys step, seed, return, over the steps
+  every seed was evaluated at."""
+  by_seed = defaultdict(dict)
   for r in rows:
-    by_step[int(r["step"])].append(float(r["return"]))
-  steps = np.array(sorted(by_step))
-  stats = np.array([mean_ci(np.array(by_step[s])) for s in steps])
-  return steps, stats[:, 0], stats[:, 1]
+    by_seed[int(r["seed"])][int(r["step"])] = float(r["return"])
+  steps = sorted(set.intersection(*(set(v) for v in by_seed.values())))
+  return np.array(steps), np.array([[v[s] for s in steps] for _, v in sorted(by_seed.items())])
 
 
-def learning_curve(runs: dict[str, list[dict[str, Any]]], path: Path, title: str = "") -> None:
-  """Writes a PNG with one mean curve and 95% band per run label. Uses a bare
-  ``matplotlib.figure.Figure``, not pyplot: the caller's backend and open figures (a notebook's
-  inline plots) are left as they were."""
+def curve(
+  rows: list[dict[str, Any]],
+  return_range: tuple[float, float] | None = None,
+  reps: int = stats.REPS,
+  seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+  """(steps, mean, lo, hi): the mean return over seeds per evaluation step and its 95%
+  percentile-bootstrap interval, clipped to ``return_range`` (lo, hi) if given."""
+  steps, x = per_seed(rows)
+  point, interval = stats._rliable(
+    {"c": x[:, None, :]}, lambda s: s.mean(axis=0)[0], reps, seed
+  )  # [seeds, 1 task, steps]: one interval per step
+  lo, hi = interval["c"]
+  if return_range is not None:
+    lo, hi = np.clip(lo, *return_range), np.clip(hi, *return_range)
+  return steps, point["c"], lo, hi
+
+
+def learning_curve(
+  runs: dict[str, list[dict[str, Any]]],
+  path: Path,
+  title: str = "",
+  return_range: tuple[float, float] | None = None,
+  reps: int = stats.REPS,
+) -> None:
+  """Writes a PNG with one mean curve and 95% bootstrap band per run label (thin per-seed lines
+  under ``SEED_LINES`` seeds). Uses a bare ``matplotlib.figure.Figure``, not pyplot: the
+  caller's backend and open figures (a notebook's inline plots) are left as they were."""
   from matplotlib.figure import Figure
 
   fig = Figure(figsize=(6, 4))
   ax = fig.subplots()
   for label, rows in runs.items():
-    steps, mean, half = curve(rows)
-    ax.plot(steps, mean, label=label)
-    ax.fill_between(steps, mean - half, mean + half, alpha=0.25)
+    steps, x = per_seed(rows)
+    _, mean, lo, hi = curve(rows, return_range, reps)
+    (line,) = ax.plot(steps, mean, label=f"{label} ({len(x)} seeds)")
+    ax.fill_between(steps, lo, hi, alpha=0.25, color=line.get_color())
+    if len(x) < SEED_LINES:
+      for r in x:
+        ax.plot(steps, r, color=line.get_color(), lw=0.7, alpha=0.6)
   ax.set_xlabel("environment steps")
   ax.set_ylabel("evaluation return")
   ax.set_title(title)
+  if return_range is not None:
+    ax.set_ylim(return_range[0], return_range[1] * 1.02)
   ax.grid(alpha=0.3)
   ax.legend()
   fig.tight_layout()
   fig.savefig(path, dpi=120)
-
-
-def per_seed(rows: list[dict[str, Any]]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-  """{seed: (steps, returns)} sorted by step."""
-  by_seed = defaultdict(list)
-  for r in rows:
-    by_seed[int(r["seed"])].append((int(r["step"]), float(r["return"])))
-  return {s: tuple(np.array(x) for x in zip(*sorted(v), strict=True)) for s, v in by_seed.items()}
-
-
-def summary(rows: list[dict[str, Any]], threshold: float) -> dict[str, Any]:
-  """Per-seed area under the curve (the trapezoid mean return over the evaluated steps) and
-  steps to the first evaluation at or above ``threshold``, each as mean and 95% t half-width
-  over seeds. ``steps_to_threshold_*`` leaves out the seeds that never reach it (counted in
-  ``seeds_not_reaching``), which flatters a method whose slow seeds fail; the ``_censored``
-  pair counts such a seed at its last evaluated step instead, a lower bound on its true steps,
-  so the censored mean is a lower bound on the mean over all seeds."""
-  seeds = per_seed(rows)
-  auc = [np.trapezoid(r, s) / (s[-1] - s[0]) for s, r in seeds.values()]
-  first = {
-    k: int(s[np.argmax(r >= threshold)]) for k, (s, r) in seeds.items() if (r >= threshold).any()
-  }
-  reach = list(first.values())
-  censored = [first.get(k, int(s[-1])) for k, (s, _) in seeds.items()]
-  auc_mean, auc_half = mean_ci(np.array(auc))
-  steps_mean, steps_half = mean_ci(np.array(reach)) if reach else (float("nan"), float("nan"))
-  cens_mean, cens_half = mean_ci(np.array(censored))
-  return {
-    "seeds": len(seeds),
-    "auc_mean": auc_mean,
-    "auc_ci": auc_half,
-    "threshold": threshold,
-    "steps_to_threshold_mean": steps_mean,
-    "steps_to_threshold_ci": steps_half,
-    "steps_to_threshold_censored_mean": cens_mean,
-    "steps_to_threshold_censored_ci": cens_half,
-    "seeds_not_reaching": len(seeds) - len(reach),
-  }

@@ -358,12 +358,14 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
     if unsaved:
       _save_potentials(unsaved, step, states.agent.target_params)
     finals = [float(np.mean([r["return"] for r in e if r["step"] == step])) for e in evals]
+    return_range = (0.0, float(config.episode_length))  # DMC rewards lie in [0, 1] per step
     for g, group in enumerate(groups):
       label = group.point.name or config.shaping
       plotting.learning_curve(
         {label: evals[g]},
         group.out / "learning_curve.png",
-        title=f"{config.algo} {config.task}, {config.seeds} seeds",
+        title=f"{config.algo} {config.task}: mean, 95% bootstrap CI",
+        return_range=return_range,
       )
       summary = {
         "steps": step,
@@ -382,7 +384,8 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
       plotting.learning_curve(
         {g.point.name: e for g, e in zip(groups, evals, strict=True)},
         out / "learning_curve.png",
-        title=f"{config.algo} {config.task} {config.shaping}, {config.seeds} seeds per point",
+        title=f"{config.algo} {config.task} {config.shaping}: mean, 95% bootstrap CI",
+        return_range=return_range,
       )
       index = {
         "steps": step,

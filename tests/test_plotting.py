@@ -5,45 +5,37 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from tapjax.plotting import curve, learning_curve, mean_ci
+from tapjax.plotting import curve, learning_curve
 
 
-def test_mean_ci_is_the_t_interval():
-  mean, half = mean_ci(np.array([1.0, 2.0, 3.0]))
-  # t_{0.975, 2} = 4.3027; std = 1; n = 3
-  assert mean == 2.0
-  np.testing.assert_allclose(half, 4.302653 / np.sqrt(3), rtol=1e-5)
-  assert mean_ci(np.array([5.0])) == (5.0, 0.0)
-
-
-def test_curve_groups_by_step_and_plot_writes_png(tmp_path):
-  rows = [{"step": s, "seed": i, "return": float(s + i)} for s in (0, 10) for i in range(4)]
-  steps, mean, half = curve(rows)
+def test_curve_is_the_mean_with_a_bootstrap_band_inside_the_return_range(tmp_path):
+  rows = [{"step": s, "seed": i, "return": float(s + 100 * i)} for s in (0, 10) for i in range(4)]
+  steps, mean, lo, hi = curve(rows, reps=500)
   np.testing.assert_array_equal(steps, [0, 10])
-  np.testing.assert_allclose(mean, [1.5, 11.5])
-  assert (half > 0).all()
-  learning_curve({"a": rows}, tmp_path / "c.png")
+  np.testing.assert_allclose(mean, [150.0, 160.0])
+  # A percentile bootstrap of the mean lies between the smallest and largest seed.
+  assert (lo < mean).all() and (mean < hi).all()
+  assert (lo >= steps).all() and (hi <= steps + 300).all()
+  # Returns capped at 1000: the band never passes the cap (a t-interval did: 965 +- 76).
+  capped = [{"step": 0, "seed": i, "return": r} for i, r in enumerate([1000.0, 1000.0, 700.0])]
+  _, _, lo, hi = curve(capped, return_range=(0.0, 1000.0), reps=500)
+  assert 700.0 <= lo[0] and hi[0] <= 1000.0
+  learning_curve({"a": rows}, tmp_path / "c.png", reps=200)
   assert (tmp_path / "c.png").stat().st_size > 1000
 
 
-def test_summary_auc_and_steps_to_threshold():
-  from tapjax.plotting import summary
+def test_learning_curve_draws_each_seed_under_five_seeds(tmp_path, monkeypatch):
+  from matplotlib.axes import Axes
 
-  # seed 0: 0 -> 10 -> 10 over steps 0, 10, 20 (AUC 7.5); seed 1 never reaches 8 (AUC 2.5).
-  rows = [
-    {"step": 0, "seed": 0, "return": 0.0},
-    {"step": 10, "seed": 0, "return": 10.0},
-    {"step": 20, "seed": 0, "return": 10.0},
-    {"step": 0, "seed": 1, "return": 0.0},
-    {"step": 10, "seed": 1, "return": 5.0},
-    {"step": 20, "seed": 1, "return": 0.0},
-  ]
-  s = summary(rows, threshold=8.0)
-  assert s["auc_mean"] == 5.0 and s["seeds"] == 2
-  assert s["steps_to_threshold_mean"] == 10.0 and s["seeds_not_reaching"] == 1
-  # Censored: seed 1 counts at its last evaluated step, 20; t_{0.975, 1} = 12.706, std = 7.071.
-  assert s["steps_to_threshold_censored_mean"] == 15.0
-  np.testing.assert_allclose(s["steps_to_threshold_censored_ci"], 12.7062 * 5.0, rtol=1e-4)
+  drawn = []
+  plot = Axes.plot
+  monkeypatch.setattr(Axes, "plot", lambda self, *a, **k: drawn.append(1) or plot(self, *a, **k))
+  rows = lambda n: [{"step": s, "seed": i, "return": 1.0 * s} for s in (0, 10) for i in range(n)]  # noqa: E731
+  learning_curve({"two": rows(2)}, tmp_path / "a.png", reps=100)
+  assert len(drawn) == 1 + 2  # the mean and each seed
+  drawn.clear()
+  learning_curve({"five": rows(5)}, tmp_path / "b.png", reps=100)
+  assert len(drawn) == 1
 
 
 @pytest.fixture
@@ -63,7 +55,7 @@ def test_learning_curve_leaves_the_callers_backend_and_figures(notebook_pyplot, 
   # every later inline plot was gone.
   before = notebook_pyplot()
   rows = [{"step": s, "seed": i, "return": float(s * i)} for s in (0, 10) for i in range(2)]
-  learning_curve({"a": rows}, tmp_path / "c.png")
+  learning_curve({"a": rows}, tmp_path / "c.png", reps=100)
   assert notebook_pyplot() == before == ("svg", before[1]) and before[1]
   assert (tmp_path / "c.png").stat().st_size > 1000
 

@@ -1,0 +1,428 @@
+"""``tapjax report RUN_DIR... [--out DIR] [--threshold T] [--baseline NAME]``: the statistics of
+training runs, as a Markdown table and PNGs.
+
+Each RUN_DIR is a run directory (one with an ``evals.csv``), a directory of them (a ``--sweep``
+run's grid points), or an experiment folder with a ``runs/`` subdirectory; each run is one
+variant, named after its directory. Variants are grouped by task. Per task, over the evaluation
+steps every variant shares (the common range, so that no variant's AUC covers more steps than
+another's), each variant's seeds give three per-seed metrics:
+
+- final: the evaluation return at the last common step;
+- AUC: the trapezoid mean evaluation return over the common range;
+- steps to T: the step where the return first reaches T and holds it at the next evaluation,
+  interpolated between evaluations; a seed that never does is censored one evaluation interval
+  past the range (``tapjax.stats.steps_to_threshold``); how many seeds reached it is shown.
+
+Each metric is given as mean and IQM with 95% stratified-bootstrap intervals, and against the
+baseline variant of the same task as the probability of improvement (rliable), and the
+difference with its bootstrap interval and a two-sided test: paired (Wilcoxon signed-rank) where
+the two runs' seeds share initial networks and evaluation states (same task, algorithm, first
+seed, network sizes and random start steps), unpaired (Mann-Whitney U) otherwise; the p-values of
+the whole report are Holm-corrected together. Across several tasks: the IQM of the final return
+normalised by the episode length (DMC returns lie in [0, episode length]) with stratified
+bootstrap over tasks, and performance profiles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import shlex
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tapjax import plotting, stats
+from tapjax.errors import TapjaxError
+
+# Config fields that fix a seed's initial networks, random start-up actions and evaluation
+# states: runs that agree on them are compared seed by seed.
+PAIRING_FIELDS = (
+  "task",
+  "algo",
+  "seed",
+  "hidden",
+  "start_steps",
+  "eval_episodes",
+  "episode_length",
+)
+METRICS = ("final", "auc", "steps")
+OUTPUTS = ("results.md", "results.json")
+
+
+@dataclasses.dataclass
+class Variant:
+  label: str
+  path: Path
+  config: dict[str, Any]
+  rows: list[dict[str, Any]]
+
+  @property
+  def task(self) -> str:
+    return self.config["task"]
+
+
+def _run_dirs(path: Path) -> list[Path]:
+  if (path / "evals.csv").exists():
+    return [path]
+  for where in (path, path / "runs"):
+    found = where.is_dir() and sorted(d for d in where.iterdir() if (d / "evals.csv").exists())
+    if found:
+      return found
+  raise TapjaxError(
+    f"{path} holds no evals.csv, nor do its subdirectories or {path / 'runs'}: pass run "
+    "directories written by tapjax train (or folders of them)"
+  )
+
+
+def load(paths: list[str | Path]) -> list[Variant]:
+  """The variants under ``paths`` (see the module docstring), named after their directories;
+  two of one task with one name are told apart by the folder above their ``runs/``."""
+  from tapjax.train import _read_csv
+
+  dirs = [d for p in paths for d in _run_dirs(Path(p))]
+  if len(set(dirs)) < len(dirs):
+    raise TapjaxError("a run directory was given twice: " + ", ".join(map(str, dirs)))
+  out = []
+  for d in dirs:
+    if not (d / "config.json").exists():
+      raise TapjaxError(f"{d} has an evals.csv but no config.json: not a tapjax run directory")
+    rows = _read_csv(d / "evals.csv")
+    if not rows:
+      raise TapjaxError(f"{d / 'evals.csv'} holds no evaluations yet")
+    out.append(Variant(d.name, d, json.loads((d / "config.json").read_text()), rows))
+  for v in out:  # one name twice in a task: the folder above runs/ tells them apart
+    if sum(w.label.split("/")[-1] == v.label and w.task == v.task for w in out) > 1:
+      parent = v.path.parent.parent if v.path.parent.name == "runs" else v.path.parent
+      v.label = f"{parent.name}/{v.label}"
+  labels = [(v.task, v.label) for v in out]
+  if len(set(labels)) < len(labels):
+    raise TapjaxError(f"two runs of one task share a name even with their folder: {labels}")
+  return out
+
+
+def paired(a: Variant, b: Variant) -> bool:
+  return all(a.config.get(k) == b.config.get(k) for k in PAIRING_FIELDS)
+
+
+def _common(variants: list[Variant]) -> tuple[list[int], list[int]]:
+  """The evaluation steps and seeds that every variant of one task has."""
+  grids = [plotting.per_seed(v.rows)[0].tolist() for v in variants]
+  steps = sorted(set.intersection(*map(set, grids)))
+  seeds = [sorted({r["seed"] for r in v.rows}) for v in variants]
+  if len(steps) < 2:
+    raise TapjaxError(
+      f"the runs of task {variants[0].task} share fewer than two evaluation steps "
+      f"({', '.join(f'{v.label}: {g}' for v, g in zip(variants, grids, strict=True))})"
+    )
+  return steps, seeds
+
+
+def task_table(
+  variants: list[Variant], threshold: float, baseline: str, reps: int
+) -> dict[str, Any]:
+  """Everything the report prints for one task's variants."""
+  steps, seeds = _common(variants)
+  per_metric = {}
+  for v, s in zip(variants, seeds, strict=True):
+    x = stats.per_seed(v.rows, steps, s)
+    to_t, reached = stats.steps_to_threshold(x, steps, threshold)
+    per_metric[v.label] = {"final": x[:, -1], "auc": stats.auc(x, steps), "steps": to_t}
+    per_metric[v.label]["reached"] = int(reached.sum())
+  rows = {}
+  for v in variants:
+    m = per_metric[v.label]
+    rows[v.label] = {
+      "seeds": len(m["final"]),
+      "last_step": max(r["step"] for r in v.rows),
+      "reached": m["reached"],
+      **{k: stats.mean_iqm(m[k], reps) for k in METRICS},
+    }
+  base = next((v for v in variants if v.label == baseline), None)
+  tests = []
+  if base is not None:
+    rng = np.random.default_rng(0)
+    for v in variants:
+      if v is base:
+        continue
+      pair = paired(base, v) and len(per_metric[v.label]["final"]) == len(
+        per_metric[base.label]["final"]
+      )
+      for k in METRICS:
+        a, b = per_metric[base.label][k], per_metric[v.label][k]
+        sign = -1.0 if k == "steps" else 1.0  # fewer steps to the threshold is better
+        test = (stats.paired if pair else stats.unpaired)(a, b, rng)
+        tests.append(
+          {
+            "variant": v.label,
+            "metric": k,
+            "paired": pair,
+            "improvement": stats.improvement(sign * b, sign * a, reps),
+            **test,
+          }
+        )
+  return {"steps": steps, "per_metric": per_metric, "rows": rows, "tests": tests}
+
+
+def _budget(config: dict[str, Any], last: int) -> str:
+  from tapjax.presets import paper_budget
+
+  paper = paper_budget(config["task"])
+  if paper is None:
+    return f"{last:,} steps"
+  return f"{last:,} steps = {last / paper.steps:.1%} of the paper's {paper.steps:.0e}"
+
+
+def _k(step: float) -> str:
+  return f"{step / 1000:.1f}k" if step % 1000 else f"{step / 1000:.0f}k"
+
+
+def _est(e: dict[str, float], key: str, fmt=lambda x: f"{x:.0f}") -> str:
+  return f"{fmt(e[key])} [{fmt(e[key + '_lo'])}, {fmt(e[key + '_hi'])}]"
+
+
+def markdown(
+  command: str,
+  tasks: dict[str, list[Variant]],
+  tables: dict,
+  threshold: float,
+  baseline: str,
+  reps: int,
+) -> list[str]:
+  lines = [
+    "# Report",
+    "",
+    f"Regenerate: `{command}`",
+    "",
+    "Every interval is a 95% percentile bootstrap over seeds (rliable's stratified bootstrap); "
+    "IQM = interquartile mean. Over the steps all variants of a task share: *final* = the "
+    "return at the last of them, *AUC* = the trapezoid mean return over them, *steps to "
+    f"{threshold:g}* = where the return first reaches {threshold:g} and holds it at the next "
+    "evaluation, interpolated between evaluations; a seed that never does is censored one "
+    "evaluation interval past the range (*reached* counts the others).",
+  ]
+  all_tests = [t for table in tables.values() for t in table["tests"]]
+  adjusted = iter(stats.holm([t["p"] for t in all_tests])) if all_tests else iter(())
+  for task, variants in tasks.items():
+    table = tables[task]
+    steps = table["steps"]
+    c = variants[0].config
+    lines += [
+      "",
+      f"## {task}, {c['algo']}: steps {_k(steps[0])}-{_k(steps[-1])} ({_budget(c, steps[-1])})",
+      "",
+      "Mean evaluation return over seeds [95% bootstrap CI], per evaluation step:",
+      "",
+      "| step | "
+      + " | ".join(f"{v.label} ({table['rows'][v.label]['seeds']})" for v in variants)
+      + " |",
+      "|---:|" + "---:|" * len(variants),
+    ]
+    bands = {v.label: plotting.curve(v.rows, reps=reps) for v in variants}
+    all_steps = sorted(set().union(*(set(b[0].tolist()) for b in bands.values())))
+    for s in all_steps:
+      cells = []
+      for v in variants:
+        st, mean, lo, hi = bands[v.label]
+        idx = np.flatnonzero(st == s)
+        cells.append(f"{mean[idx[0]]:.0f} [{lo[idx[0]]:.0f}, {hi[idx[0]]:.0f}]" if len(idx) else "")
+      lines.append(f"| {_k(s)} | " + " | ".join(cells) + " |")
+    lines += [
+      "",
+      f"| variant | seeds | last step | final mean | final IQM | AUC mean | AUC IQM | "
+      f"steps to {threshold:g}, mean | IQM | reached |",
+      "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for v in variants:
+      r = table["rows"][v.label]
+      lines.append(
+        f"| {v.label} | {r['seeds']} | {_k(r['last_step'])} | {_est(r['final'], 'mean')} | "
+        f"{_est(r['final'], 'iqm')} | {_est(r['auc'], 'mean')} | {_est(r['auc'], 'iqm')} | "
+        f"{_est(r['steps'], 'mean', _k)} | {_est(r['steps'], 'iqm', _k)} | "
+        f"{r['reached']}/{r['seeds']} |"
+      )
+    if table["tests"]:
+      lines += [
+        "",
+        f"Against {baseline}: P(improvement) = the probability that a seed of the variant beats "
+        f"one of {baseline} (fewer steps to {threshold:g} is better) [95% CI]; difference = "
+        f"variant - {baseline} in means [95% CI]; p = two-sided Wilcoxon signed-rank (paired "
+        "seeds) or Mann-Whitney U (unpaired); Holm = p corrected over every test in this report "
+        f"({len(all_tests)}).",
+        "",
+        "| variant | metric | P(improvement) | difference | seeds | p | Holm p |",
+        "|---|---|---:|---:|---|---:|---:|",
+      ]
+    for t in table["tests"]:
+      fmt = _k if t["metric"] == "steps" else (lambda x: f"{x:.0f}")
+      imp = t["improvement"]
+      t["holm_p"] = next(adjusted)
+      lines.append(
+        f"| {t['variant']} | {t['metric']} | {imp['p']:.2f} [{imp['lo']:.2f}, {imp['hi']:.2f}] | "
+        f"{fmt(t['diff'])} [{fmt(t['lo'])}, {fmt(t['hi'])}] | "
+        f"{'paired' if t['paired'] else 'unpaired'} | {t['p']:.3g} | {t['holm_p']:.3g} |"
+      )
+    lines += _support_lines(variants)
+  return lines
+
+
+def _support_lines(variants: list[Variant]) -> list[str]:
+  """D4PG: the probability mass of the projected targets outside [v_min, v_max]."""
+  from tapjax.train import _read_csv
+
+  clipped = {}
+  for v in variants:
+    rows = _read_csv(v.path / "metrics.csv")
+    rows = [r for r in rows if not math.isnan(r.get("clipped_low", math.nan))]  # trained chunks
+    if rows:
+      clipped[v] = rows
+  if not clipped:
+    return []
+  lines = [
+    "",
+    "D4PG support: probability mass of the projected targets below v_min / above v_max, per "
+    "1000-step chunk mean over the batch (metrics.csv), over all training chunks and seeds; "
+    "and the largest chunk value.",
+    "",
+    "| variant | support | mean below | max below | mean above | max above |",
+    "|---|---|---:|---:|---:|---:|",
+  ]
+  for v, rows in clipped.items():
+    lo = [r["clipped_low"] for r in rows]
+    hi = [r["clipped_high"] for r in rows]
+    lines.append(
+      f"| {v.label} | [{v.config['v_min']:g}, {v.config['v_max']:g}] | "
+      f"{sum(lo) / len(lo):.2e} | {max(lo):.2e} | {sum(hi) / len(hi):.2e} | {max(hi):.2e} |"
+    )
+  return lines
+
+
+def across_tasks(tasks: dict[str, list[Variant]], tables: dict, reps: int, out: Path) -> list[str]:
+  """IQM of the normalised final return over tasks x seeds, and performance profiles, for the
+  variants present in every task."""
+  labels = [v.label for v in next(iter(tasks.values()))]
+  common = [lab for lab in labels if all(lab in t["per_metric"] for t in tables.values())]
+  if len(tasks) < 2 or not common:
+    return []
+  scores = {}
+  for lab in common:
+    cols = []
+    for task, variants in tasks.items():
+      length = next(v for v in variants if v.label == lab).config["episode_length"]
+      cols.append(tables[task]["per_metric"][lab]["final"] / length)
+    n = min(map(len, cols))
+    scores[lab] = np.stack([c[:n] for c in cols], axis=1)  # [seeds, tasks]
+  lines = [
+    "",
+    f"## Across {len(tasks)} tasks",
+    "",
+    "Final return / episode length, IQM and mean over tasks x seeds [95% stratified bootstrap "
+    "CI]; performance profiles in `performance_profile.png`.",
+    "",
+    "| variant | IQM | mean |",
+    "|---|---:|---:|",
+  ]
+  for lab, s in scores.items():
+    e = stats.mean_iqm(s, reps)
+    f = lambda x: f"{x:.3f}"  # noqa: E731
+    lines.append(f"| {lab} | {_est(e, 'iqm', f)} | {_est(e, 'mean', f)} |")
+  _profiles(scores, out / "performance_profile.png", reps)
+  return lines
+
+
+def _profiles(scores: dict[str, np.ndarray], path: Path, reps: int) -> None:
+  from matplotlib.figure import Figure
+  from rliable import library
+
+  taus = np.linspace(0.0, 1.0, 101)
+  profiles, cis = library.create_performance_profile(scores, taus, reps=reps)
+  fig = Figure(figsize=(6, 4))
+  ax = fig.subplots()
+  for lab, p in profiles.items():
+    (line,) = ax.plot(taus, p, label=lab)
+    ax.fill_between(taus, *cis[lab], alpha=0.25, color=line.get_color())
+  ax.set_xlabel("normalised final return τ")
+  ax.set_ylabel("fraction of runs with score > τ")
+  ax.grid(alpha=0.3)
+  ax.legend()
+  fig.tight_layout()
+  fig.savefig(path, dpi=120)
+
+
+def report(
+  paths: list[str | Path],
+  out: str | Path,
+  threshold: float = 800.0,
+  baseline: str = "base",
+  reps: int = stats.REPS,
+  overwrite: bool = False,
+  command: str = "",
+) -> dict[str, Any]:
+  """Writes OUT/results.md, OUT/results.json, a learning-curve PNG per task and, across tasks,
+  OUT/performance_profile.png; returns what results.json holds."""
+  out = Path(out)
+  existing = [f for f in OUTPUTS if (out / f).exists()]
+  if existing and not overwrite:
+    raise TapjaxError(
+      f"--out {out} already holds a report ({', '.join(existing)}); pass --overwrite to "
+      "replace it, or another --out"
+    )
+  variants = load(paths)
+  if not command:
+    flags = ["--out", str(out), "--threshold", f"{threshold:g}", "--baseline", baseline]
+    command = shlex.join(["tapjax", "report", *map(str, paths), *flags])
+  tasks: dict[str, list[Variant]] = {}
+  for v in variants:
+    tasks.setdefault(v.task, []).append(v)
+  tables = {task: task_table(vs, threshold, baseline, reps) for task, vs in tasks.items()}
+  out.mkdir(parents=True, exist_ok=True)
+  lines = markdown(command, tasks, tables, threshold, baseline, reps)
+  lines += across_tasks(tasks, tables, reps, out)
+  for task, vs in tasks.items():
+    name = "learning_curves.png" if len(tasks) == 1 else f"learning_curves_{task}.png"
+    plotting.learning_curve(
+      {v.label: v.rows for v in vs},
+      out / name,
+      title=f"{task}, {vs[0].config['algo']}: mean, 95% bootstrap CI",
+      return_range=(0.0, float(vs[0].config["episode_length"])),
+      reps=reps,
+    )
+  result = {
+    "command": command,
+    "threshold": threshold,
+    "baseline": baseline,
+    "tasks": {
+      task: {
+        "algo": tasks[task][0].config["algo"],
+        "steps": t["steps"],
+        "budget": _budget(tasks[task][0].config, t["steps"][-1]),
+        "variants": t["rows"],
+        "tests": t["tests"],
+      }
+      for task, t in tables.items()
+    },
+  }
+  (out / "results.md").write_text("\n".join(lines) + "\n")
+  (out / "results.json").write_text(json.dumps(result, indent=1) + "\n")
+  print("\n".join(lines))
+  return result
+
+
+def main(argv: list[str]) -> None:
+  parser = argparse.ArgumentParser(
+    prog="tapjax report", description=__doc__.split("\n\n")[0].split(": ", 1)[1]
+  )
+  parser.add_argument("runs", nargs="+", metavar="RUN_DIR")
+  parser.add_argument("--out", default="runs/report", help="default: runs/report")
+  parser.add_argument("--threshold", type=float, default=800.0, help="for steps to threshold")
+  parser.add_argument("--baseline", default="base", help="the variant compared against")
+  parser.add_argument("--reps", type=int, default=stats.REPS, help="bootstrap resamples")
+  parser.add_argument("--overwrite", action="store_true", help="replace an existing report")
+  args = parser.parse_args(argv)
+  if args.reps < 100:
+    raise TapjaxError(f"--reps {args.reps}: use at least 100 bootstrap resamples")
+  command = shlex.join(["tapjax", "report", *argv])
+  report(args.runs, args.out, args.threshold, args.baseline, args.reps, args.overwrite, command)

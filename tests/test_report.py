@@ -1,0 +1,134 @@
+"""tapjax report and the statistics under it, on run directories written here (no training)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from tapjax import stats
+from tapjax.errors import TapjaxError
+from tapjax.report import load, report
+
+STEPS = [0, 10_000, 20_000, 30_000, 40_000]
+
+
+def write_run(path, returns, task="cartpole_balance", seed=0, steps=STEPS, **config):
+  """A run directory as tapjax train writes one: config.json and evals.csv of [seeds, steps]."""
+  path.mkdir(parents=True)
+  cfg = {"task": task, "algo": "td3", "seed": seed, "hidden": [256, 256], "start_steps": 8000}
+  cfg |= {"eval_episodes": 5, "episode_length": 1000, "v_min": -100.0, "v_max": 100.0} | config
+  (path / "config.json").write_text(json.dumps(cfg))
+  lines = ["step,seed,return,wall_time"]
+  for i, row in enumerate(np.asarray(returns)):
+    lines += [f"{s},{seed + i},{r},1.0" for s, r in zip(steps, row, strict=True)]
+  (path / "evals.csv").write_text("\n".join(lines) + "\n")
+  return path
+
+
+def test_steps_to_threshold_holds_at_the_next_evaluation_interpolates_and_censors():
+  x = np.array(
+    [
+      [0.0, 900.0, 700.0, 900.0, 900.0],  # a crossing at 10k that does not hold; held from 30k
+      [0.0, 400.0, 1000.0, 1000.0, 1000.0],  # crosses between 10k and 20k: 800 at 16.67k
+      [900.0, 900.0, 0.0, 0.0, 0.0],  # at the first evaluation
+      [0.0, 0.0, 0.0, 0.0, 900.0],  # only the last evaluation: nothing confirms it
+    ]
+  )
+  at, reached = stats.steps_to_threshold(x, STEPS, 800.0)
+  np.testing.assert_allclose(at, [20_000 + 0.5 * 10_000, 10_000 + 10_000 * 400 / 600, 0, 50_000])
+  np.testing.assert_array_equal(reached, [True, True, True, False])
+
+
+def test_holm_and_the_paired_and_unpaired_differences():
+  np.testing.assert_allclose(stats.holm([0.01, 0.04, 0.03]), [0.03, 0.06, 0.06])
+  rng = np.random.default_rng(0)
+  a = np.arange(10.0)
+  p = stats.paired(a, a + 5.0 + 0.1 * np.arange(10), rng)
+  assert p["lo"] >= 5.0 and p["p"] < 0.01  # every seed better: exact Wilcoxon p = 2 / 2**10
+  assert stats.paired(a, a.copy(), rng)["p"] == 1.0
+  u = stats.unpaired(a, a + 20.0, rng)
+  assert u["diff"] == 20.0 and u["lo"] > 0 and u["p"] < 0.001
+  assert stats.unpaired(a, a[::-1].copy(), rng)["p"] == 1.0
+
+
+def test_mean_iqm_and_probability_of_improvement_are_rliables():
+  x = np.array([0.0, 1.0, 2.0, 3.0, 100.0, 4.0, 5.0, 6.0])
+  e = stats.mean_iqm(x, reps=200)
+  assert e["mean"] == pytest.approx(x.mean()) and e["iqm"] == pytest.approx(3.5)
+  assert e["iqm_lo"] <= e["iqm"] <= e["iqm_hi"] and e["mean_lo"] <= e["mean"] <= e["mean_hi"]
+  imp = stats.improvement(x + 1000.0, x, reps=200)
+  assert imp["p"] == 1.0 and imp["lo"] == 1.0
+  assert stats.improvement(x, x, reps=200)["p"] == 0.5
+
+
+@pytest.fixture(scope="module")
+def reported(tmp_path_factory):
+  """Base, a variant 100 better from 20k on (same seeds: paired), one with other seeds (unpaired)
+  and one that stopped at 30k; each 10 seeds."""
+  root = tmp_path_factory.mktemp("report")
+  rng = np.random.default_rng(1)
+  base = np.clip(np.linspace(0, 800, 5) + rng.normal(0, 20, (10, 5)), 0, 1000)
+  better = base + np.array([0, 0, 100, 100, 100])
+  write_run(root / "exp" / "runs" / "base", base)
+  write_run(root / "exp" / "runs" / "tap-self", better)
+  write_run(root / "other" / "runs" / "base", better, seed=10)
+  result = report([root / "exp", root / "other" / "runs" / "base"], root / "out", 600, reps=200)
+  return root, result
+
+
+def test_report_compares_paired_and_unpaired_runs_against_the_baseline(reported):
+  root, result = reported
+  table = result["tasks"]["cartpole_balance"]
+  assert table["steps"] == STEPS and "4.0% of the paper's 1e+06" in table["budget"]
+  assert set(table["variants"]) == {"exp/base", "tap-self", "other/base"}
+  tests = {(t["variant"], t["metric"]): t for t in table["tests"]}
+  assert not tests  # no variant is named "base" once two are told apart by their folder
+  result = report(
+    [root / "exp", root / "other" / "runs" / "base"],
+    root / "out2",
+    600,
+    baseline="exp/base",
+    reps=200,
+  )
+  tests = {(t["variant"], t["metric"]): t for t in result["tasks"]["cartpole_balance"]["tests"]}
+  final = tests[("tap-self", "final")]
+  assert final["paired"] and final["diff"] == pytest.approx(100.0) and final["holm_p"] < 0.05
+  assert final["improvement"]["p"] > 0.95
+  assert not tests[("other/base", "final")]["paired"]  # seeds 10-19: other initial networks
+  assert tests[("other/base", "steps")]["diff"] < 0  # reaches 800 sooner
+  md = (root / "out2" / "results.md").read_text()
+  assert "| tap-self | final | " in md and "paired" in md and "unpaired" in md
+  assert "Regenerate: `" in md and (root / "out2" / "learning_curves.png").stat().st_size > 1000
+
+
+def test_report_uses_the_steps_every_variant_has_and_spans_tasks(tmp_path):
+  rng = np.random.default_rng(2)
+  x = rng.uniform(0, 1000, (5, 5))
+  write_run(tmp_path / "a" / "base", x)
+  write_run(tmp_path / "a" / "short", x[:, :4], steps=STEPS[:4])
+  write_run(tmp_path / "b" / "base", x, task="cartpole_swingup")
+  write_run(tmp_path / "b" / "short", x, task="cartpole_swingup")
+  result = report([tmp_path / "a", tmp_path / "b"], tmp_path / "out", reps=100)
+  assert result["tasks"]["cartpole_balance"]["steps"] == STEPS[:4]  # the AUC's common range
+  assert result["tasks"]["cartpole_swingup"]["steps"] == STEPS
+  md = (tmp_path / "out" / "results.md").read_text()
+  assert "## Across 2 tasks" in md
+  for name in ("learning_curves_cartpole_balance.png", "performance_profile.png"):
+    assert (tmp_path / "out" / name).stat().st_size > 1000
+
+
+def test_report_refuses_to_overwrite_and_names_bad_input(tmp_path, capsys):
+  from tapjax.cli import main
+
+  write_run(tmp_path / "run", np.zeros((2, 5)))
+  report([tmp_path / "run"], tmp_path / "out", reps=100)
+  with pytest.raises(TapjaxError, match="already holds a report.*--overwrite"):
+    report([tmp_path / "run"], tmp_path / "out", reps=100)
+  with pytest.raises(TapjaxError, match="holds no evals.csv"):
+    load([tmp_path / "out"])
+  with pytest.raises(SystemExit) as e:
+    main(["report", str(tmp_path / "run"), "--reps", "5"])
+  assert e.value.code == 2
+  assert capsys.readouterr().err.strip().splitlines() == [
+    "tapjax: error: --reps 5: use at least 100 bootstrap resamples"
+  ]
