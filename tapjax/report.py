@@ -131,7 +131,7 @@ def task_table(
     x = stats.per_seed(v.rows, steps, s)
     to_t, reached = stats.steps_to_threshold(x, steps, threshold)
     per_metric[v.label] = {"final": x[:, -1], "auc": stats.auc(x, steps), "steps": to_t}
-    per_metric[v.label]["reached"] = int(reached.sum())
+    per_metric[v.label] |= {"reached": int(reached.sum()), "seed_ids": s}
   rows = {}
   for v in variants:
     m = per_metric[v.label]
@@ -148,11 +148,13 @@ def task_table(
     for v in variants:
       if v is base:
         continue
-      pair = paired(base, v) and len(per_metric[v.label]["final"]) == len(
-        per_metric[base.label]["final"]
-      )
+      mb, mv = per_metric[base.label], per_metric[v.label]
+      shared = sorted(set(mb["seed_ids"]) & set(mv["seed_ids"]))
+      pair = paired(base, v) and len(shared) >= 2  # on the seeds both have
+      ib = [mb["seed_ids"].index(i) for i in shared] if pair else slice(None)
+      iv = [mv["seed_ids"].index(i) for i in shared] if pair else slice(None)
       for k in METRICS:
-        a, b = per_metric[base.label][k], per_metric[v.label][k]
+        a, b = mb[k][ib], mv[k][iv]
         sign = -1.0 if k == "steps" else 1.0  # fewer steps to the threshold is better
         test = (stats.paired if pair else stats.unpaired)(a, b, rng)
         tests.append(
@@ -160,6 +162,7 @@ def task_table(
             "variant": v.label,
             "metric": k,
             "paired": pair,
+            "seeds": f"{len(a)} paired" if pair else f"{len(b)} vs {len(a)}",
             "improvement": stats.improvement(sign * b, sign * a, reps),
             **test,
           }
@@ -263,7 +266,7 @@ def markdown(
       lines.append(
         f"| {t['variant']} | {t['metric']} | {imp['p']:.2f} [{imp['lo']:.2f}, {imp['hi']:.2f}] | "
         f"{fmt(t['diff'])} [{fmt(t['lo'])}, {fmt(t['hi'])}] | "
-        f"{'paired' if t['paired'] else 'unpaired'} | {t['p']:.3g} | {t['holm_p']:.3g} |"
+        f"{t['seeds']} | {t['p']:.3g} | {t['holm_p']:.3g} |"
       )
     lines += _support_lines(variants)
   return lines

@@ -97,7 +97,7 @@ def test_report_compares_paired_and_unpaired_runs_against_the_baseline(reported)
   assert not tests[("other/base", "final")]["paired"]  # seeds 10-19: other initial networks
   assert tests[("other/base", "steps")]["diff"] < 0  # reaches 800 sooner
   md = (root / "out2" / "results.md").read_text()
-  assert "| tap-self | final | " in md and "paired" in md and "unpaired" in md
+  assert "| tap-self | final | " in md and "| 10 paired |" in md and "| 10 vs 10 |" in md
   assert "Regenerate: `" in md and (root / "out2" / "learning_curves.png").stat().st_size > 1000
 
 
@@ -132,3 +132,17 @@ def test_report_refuses_to_overwrite_and_names_bad_input(tmp_path, capsys):
   assert capsys.readouterr().err.strip().splitlines() == [
     "tapjax: error: --reps 5: use at least 100 bootstrap resamples"
   ]
+
+
+def test_a_run_with_fewer_seeds_is_paired_on_the_seeds_both_have(tmp_path):
+  x = np.linspace(0, 800, 5) + np.arange(10)[:, None]
+  write_run(tmp_path / "base", x)
+  write_run(tmp_path / "hurl", x[:3] + 50.0)  # seeds 0-2 of the same initial networks
+  (t,) = [
+    t
+    for t in report([tmp_path / "base", tmp_path / "hurl"], tmp_path / "out", reps=100)["tasks"][
+      "cartpole_balance"
+    ]["tests"]
+    if t["metric"] == "final"
+  ]
+  assert t["paired"] and t["seeds"] == "3 paired" and t["diff"] == pytest.approx(50.0)
