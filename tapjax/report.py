@@ -175,8 +175,9 @@ def _budget(config: dict[str, Any], last: int) -> str:
 
   paper = paper_budget(config["task"])
   if paper is None:
-    return f"{last:,} steps"
-  return f"{last:,} steps = {last / paper.steps:.1%} of the paper's {paper.steps:.0e}"
+    return f"{_k(last)} steps"
+  paper_steps = f"{paper.steps:.0e}".replace("e+0", "e")
+  return f"{_k(last)} steps = {100 * last / paper.steps:.3g}% of the paper's {paper_steps}"
 
 
 def _k(step: float) -> str:
@@ -281,7 +282,7 @@ def _support_lines(variants: list[Variant]) -> list[str]:
     rows = _read_csv(v.path / "metrics.csv")
     rows = [r for r in rows if not math.isnan(r.get("clipped_low", math.nan))]  # trained chunks
     if rows:
-      clipped[v] = rows
+      clipped[v.label] = (v, rows)
   if not clipped:
     return []
   lines = [
@@ -293,7 +294,7 @@ def _support_lines(variants: list[Variant]) -> list[str]:
     "| variant | support | mean below | max below | mean above | max above |",
     "|---|---|---:|---:|---:|---:|",
   ]
-  for v, rows in clipped.items():
+  for v, rows in clipped.values():
     lo = [r["clipped_low"] for r in rows]
     hi = [r["clipped_high"] for r in rows]
     lines.append(

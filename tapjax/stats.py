@@ -56,13 +56,21 @@ def steps_to_threshold(
 
 
 def _rliable(scores: dict, func: Callable, reps: int, seed: int):
+  """rliable's interval estimates, reproducible: its StratifiedBootstrap draws from numpy's
+  global generator whatever ``random_state`` says (rliable 1.2), so that is seeded too, and
+  restored afterwards."""
   from rliable import library
 
-  with warnings.catch_warnings():  # arch's notice that rliable's RandomState is deprecated
-    warnings.simplefilter("ignore", FutureWarning)
-    return library.get_interval_estimates(
-      scores, func, reps=reps, random_state=np.random.RandomState(seed)
-    )
+  state = np.random.get_state()
+  np.random.seed(seed)
+  try:
+    with warnings.catch_warnings():  # arch's notice that rliable's RandomState is deprecated
+      warnings.simplefilter("ignore", FutureWarning)
+      return library.get_interval_estimates(
+        scores, func, reps=reps, random_state=np.random.RandomState(seed)
+      )
+  finally:
+    np.random.set_state(state)
 
 
 def mean_iqm(x: np.ndarray, reps: int = REPS, seed: int = 0) -> dict[str, float]:

@@ -56,6 +56,11 @@ def test_mean_iqm_and_probability_of_improvement_are_rliables():
   e = stats.mean_iqm(x, reps=200)
   assert e["mean"] == pytest.approx(x.mean()) and e["iqm"] == pytest.approx(3.5)
   assert e["iqm_lo"] <= e["iqm"] <= e["iqm_hi"] and e["mean_lo"] <= e["mean"] <= e["mean_hi"]
+  # Reproducible, and numpy's global generator is left as it was.
+  np.random.seed(5)
+  before = np.random.get_state()[1].copy()
+  assert stats.mean_iqm(x, reps=200) == e
+  np.testing.assert_array_equal(np.random.get_state()[1], before)
   imp = stats.improvement(x + 1000.0, x, reps=200)
   assert imp["p"] == 1.0 and imp["lo"] == 1.0
   assert stats.improvement(x, x, reps=200)["p"] == 0.5
@@ -71,6 +76,8 @@ def reported(tmp_path_factory):
   better = base + np.array([0, 0, 100, 100, 100])
   write_run(root / "exp" / "runs" / "base", base)
   write_run(root / "exp" / "runs" / "tap-self", better)
+  metrics = ["step,seed,clipped_low,clipped_high", "1000,0,,", "9000,0,0.5,0.0", "10000,0,0.1,0.2"]
+  (root / "exp" / "runs" / "tap-self" / "metrics.csv").write_text("\n".join(metrics) + "\n")
   write_run(root / "other" / "runs" / "base", better, seed=10)
   result = report([root / "exp", root / "other" / "runs" / "base"], root / "out", 600, reps=200)
   return root, result
@@ -79,7 +86,7 @@ def reported(tmp_path_factory):
 def test_report_compares_paired_and_unpaired_runs_against_the_baseline(reported):
   root, result = reported
   table = result["tasks"]["cartpole_balance"]
-  assert table["steps"] == STEPS and "4.0% of the paper's 1e+06" in table["budget"]
+  assert table["steps"] == STEPS and table["budget"] == "40k steps = 4% of the paper's 1e6"
   assert set(table["variants"]) == {"exp/base", "tap-self", "other/base"}
   tests = {(t["variant"], t["metric"]): t for t in table["tests"]}
   assert not tests  # no variant is named "base" once two are told apart by their folder
@@ -98,6 +105,8 @@ def test_report_compares_paired_and_unpaired_runs_against_the_baseline(reported)
   assert tests[("other/base", "steps")]["diff"] < 0  # reaches 800 sooner
   md = (root / "out2" / "results.md").read_text()
   assert "| tap-self | final | " in md and "| 10 paired |" in md and "| 10 vs 10 |" in md
+  # D4PG's support: the chunks that trained (not the random start-up one), mean and largest.
+  assert "| tap-self | [-100, 100] | 3.00e-01 | 5.00e-01 | 1.00e-01 | 2.00e-01 |" in md
   assert "Regenerate: `" in md and (root / "out2" / "learning_curves.png").stat().st_size > 1000
 
 
