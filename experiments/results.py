@@ -57,11 +57,12 @@ def command(name: str) -> str:
   return shlex.join([".venv/bin/tapjax", "report", *runs, *flags])
 
 
-def regenerate(name: str) -> dict:
+def regenerate(name: str, out: Path | None = None) -> dict:
+  """Writes the experiment's report into its folder (or ``out``)."""
   runs, threshold = EXPERIMENTS[name]
   return report(
     [ROOT / r for r in runs],
-    ROOT / "experiments" / name,
+    out or ROOT / "experiments" / name,
     threshold,
     overwrite=True,
     command=command(name),
@@ -74,6 +75,8 @@ def _ci(e: dict, key: str) -> str:
 
 def verdict(tests: list[dict]) -> str:
   """Better / worse than the baseline where a Holm-corrected test says so at 5%, per metric."""
+  if all(t["min_p"] > 0.05 for t in tests):
+    return f"too few seeds for any test to reach 5% ({tests[0]['seeds']})"
   said = []
   for t in tests:
     if t["holm_p"] < 0.05:
@@ -129,6 +132,27 @@ def results_md(results: dict[str, dict]) -> str:
   return "\n".join(lines) + "\n"
 
 
+def redraw_run_curves() -> list[Path]:
+  """Each committed run's learning_curve.png, drawn as tapjax train draws it now (the older
+  ones had t-intervals), from its evals.csv and config.json."""
+  from tapjax import plotting
+  from tapjax.train import _read_csv
+
+  redrawn = []
+  for png in sorted((ROOT / "experiments").glob("*/run*/**/learning_curve.png")):
+    run = png.parent
+    if not (run / "evals.csv").exists() or not (run / "config.json").exists():
+      continue
+    config = json.loads((run / "config.json").read_text())
+    label = config["shaping"]
+    plotting.run_plot(
+      {label: _read_csv(run / "evals.csv")}, png, config["algo"], config["task"],
+      config["episode_length"],
+    )  # fmt: skip
+    redrawn.append(png)
+  return redrawn
+
+
 def main(names: list[str]) -> None:
   unknown = sorted(set(names) - set(EXPERIMENTS))
   if unknown:
@@ -139,6 +163,8 @@ def main(names: list[str]) -> None:
       regenerate(name)
     results[name] = json.loads((ROOT / "experiments" / name / "results.json").read_text())
   (ROOT / "experiments" / "RESULTS.md").write_text(results_md(results))
+  if not names:
+    redraw_run_curves()
 
 
 if __name__ == "__main__":

@@ -74,3 +74,16 @@ def learning_curve(
   ax.legend()
   fig.tight_layout()
   fig.savefig(path, dpi=120)
+
+
+def run_plot(
+  runs: dict[str, list[dict[str, Any]]], path: Path, algo: str, task: str, episode_length: int
+) -> None:
+  """A run directory's ``learning_curve.png`` (tapjax train's, and experiments/results.py's
+  redrawing of committed runs): DMC returns lie in [0, episode_length]."""
+  learning_curve(
+    runs,
+    path,
+    title=f"{algo} {task}: mean, 95% bootstrap CI",
+    return_range=(0.0, float(episode_length)),
+  )

@@ -163,6 +163,7 @@ def task_table(
             "metric": k,
             "paired": pair,
             "seeds": f"{len(a)} paired" if pair else f"{len(b)} vs {len(a)}",
+            "min_p": stats.smallest_p(len(a), None if pair else len(b)),
             "improvement": stats.improvement(sign * b, sign * a, reps),
             **test,
           }

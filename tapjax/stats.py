@@ -10,6 +10,7 @@ the unpaired analogue (Mann-Whitney U), and Holm's correction; scipy supplies th
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Callable
 
@@ -125,6 +126,13 @@ def unpaired(a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> dict[str
   same = np.array_equal(np.sort(a), np.sort(b)) or np.ptp(np.concatenate([a, b])) == 0
   p = 1.0 if same else stats.mannwhitneyu(b, a, alternative="two-sided").pvalue
   return {"diff": float(b.mean() - a.mean()), "lo": float(lo), "hi": float(hi), "p": float(p)}
+
+
+def smallest_p(n: int, m: int | None = None) -> float:
+  """The smallest two-sided p the exact test can give: Wilcoxon signed-rank on n pairs (all
+  differences of one sign), or Mann-Whitney U on samples of n and m (complete separation).
+  Above 0.05, no outcome of so few seeds can be significant."""
+  return 2.0 / 2**n if m is None else 2.0 / math.comb(n + m, n)
 
 
 def holm(ps: list[float]) -> list[float]:

@@ -358,15 +358,10 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
     if unsaved:
       _save_potentials(unsaved, step, states.agent.target_params)
     finals = [float(np.mean([r["return"] for r in e if r["step"] == step])) for e in evals]
-    return_range = (0.0, float(config.episode_length))  # DMC rewards lie in [0, 1] per step
+    curve_of = (config.algo, config.task, config.episode_length)
     for g, group in enumerate(groups):
       label = group.point.name or config.shaping
-      plotting.learning_curve(
-        {label: evals[g]},
-        group.out / "learning_curve.png",
-        title=f"{config.algo} {config.task}: mean, 95% bootstrap CI",
-        return_range=return_range,
-      )
+      plotting.run_plot({label: evals[g]}, group.out / "learning_curve.png", *curve_of)
       summary = {
         "steps": step,
         "seeds": config.seeds,
@@ -381,11 +376,10 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
           summary["heuristic_fit_mse"] = [round(float(x), 6) for x in prior.fit_loss]
       (group.out / "summary.json").write_text(json.dumps(summary, indent=2))
     if len(groups) > 1:  # the sweep's top level: every point on one plot, and an index
-      plotting.learning_curve(
+      plotting.run_plot(
         {g.point.name: e for g, e in zip(groups, evals, strict=True)},
         out / "learning_curve.png",
-        title=f"{config.algo} {config.task} {config.shaping}: mean, 95% bootstrap CI",
-        return_range=return_range,
+        *curve_of,
       )
       index = {
         "steps": step,

@@ -155,3 +155,4 @@ def test_a_run_with_fewer_seeds_is_paired_on_the_seeds_both_have(tmp_path):
     if t["metric"] == "final"
   ]
   assert t["paired"] and t["seeds"] == "3 paired" and t["diff"] == pytest.approx(50.0)
+  assert t["p"] == t["min_p"] == 0.25  # every seed better, yet 3 seeds cannot reach 5%
