@@ -249,6 +249,8 @@ def markdown(
         f"{_est(r['steps'], 'mean', _k)} | {_est(r['steps'], 'iqm', _k)} | "
         f"{r['reached']}/{r['seeds']} |"
       )
+    if len(variants) > 1 and not any(v.label == baseline for v in variants):
+      lines += ["", f"No run of this task is named {baseline}: nothing is tested against it."]
     if table["tests"]:
       lines += [
         "",
@@ -376,6 +378,11 @@ def report(
       "replace it, or another --out"
     )
   variants = load(paths)
+  if baseline != "base" and baseline not in {v.label for v in variants}:
+    raise TapjaxError(
+      f"--baseline {baseline}: no run is named so; the runs: "
+      + ", ".join(sorted({v.label for v in variants}))
+    )
   if not command:
     flags = ["--out", str(out), "--threshold", f"{threshold:g}", "--baseline", baseline]
     command = shlex.join(["tapjax", "report", *map(str, paths), *flags])

@@ -90,6 +90,7 @@ def test_report_compares_paired_and_unpaired_runs_against_the_baseline(reported)
   assert set(table["variants"]) == {"exp/base", "tap-self", "other/base"}
   tests = {(t["variant"], t["metric"]): t for t in table["tests"]}
   assert not tests  # no variant is named "base" once two are told apart by their folder
+  assert "No run of this task is named base" in (root / "out" / "results.md").read_text()
   result = report(
     [root / "exp", root / "other" / "runs" / "base"],
     root / "out2",
@@ -133,6 +134,8 @@ def test_report_refuses_to_overwrite_and_names_bad_input(tmp_path, capsys):
   report([tmp_path / "run"], tmp_path / "out", reps=100)
   with pytest.raises(TapjaxError, match="already holds a report.*--overwrite"):
     report([tmp_path / "run"], tmp_path / "out", reps=100)
+  with pytest.raises(TapjaxError, match="--baseline tap: no run is named so; the runs: run"):
+    report([tmp_path / "run"], tmp_path / "out2", baseline="tap", reps=100)
   with pytest.raises(TapjaxError, match="holds no evals.csv"):
     load([tmp_path / "out"])
   with pytest.raises(SystemExit) as e:
