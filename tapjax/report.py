@@ -210,7 +210,6 @@ def markdown(
     "evaluation interval past the range (*reached* counts the others).",
   ]
   all_tests = [t for table in tables.values() for t in table["tests"]]
-  adjusted = iter(stats.holm([t["p"] for t in all_tests])) if all_tests else iter(())
   for task, variants in tasks.items():
     table = tables[task]
     steps = table["steps"]
@@ -266,7 +265,6 @@ def markdown(
     for t in table["tests"]:
       fmt = _k if t["metric"] == "steps" else (lambda x: f"{x:.0f}")
       imp = t["improvement"]
-      t["holm_p"] = next(adjusted)
       lines.append(
         f"| {t['variant']} | {t['metric']} | {imp['p']:.2f} [{imp['lo']:.2f}, {imp['hi']:.2f}] | "
         f"{fmt(t['diff'])} [{fmt(t['lo'])}, {fmt(t['hi'])}] | "
@@ -390,6 +388,9 @@ def report(
   for v in variants:
     tasks.setdefault(v.task, []).append(v)
   tables = {task: task_table(vs, threshold, baseline, reps) for task, vs in tasks.items()}
+  tests = [t for table in tables.values() for t in table["tests"]]
+  for t, p in zip(tests, stats.holm([t["p"] for t in tests]) if tests else [], strict=True):
+    t["holm_p"] = p  # one family: every test of the report
   out.mkdir(parents=True, exist_ok=True)
   lines = markdown(command, tasks, tables, threshold, baseline, reps)
   lines += across_tasks(tasks, tables, reps, out)
