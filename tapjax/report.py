@@ -214,9 +214,10 @@ def markdown(
     table = tables[task]
     steps = table["steps"]
     c = variants[0].config
+    algos = ", ".join(sorted({v.config["algo"] for v in variants}))
     lines += [
       "",
-      f"## {task}, {c['algo']}: steps {_k(steps[0])}-{_k(steps[-1])} ({_budget(c, steps[-1])})",
+      f"## {task}, {algos}: steps {_k(steps[0])}-{_k(steps[-1])} ({_budget(c, steps[-1])})",
       "",
       "Mean evaluation return over seeds [95% bootstrap CI], per evaluation step:",
       "",
@@ -343,7 +344,8 @@ def _profiles(scores: dict[str, np.ndarray], path: Path, reps: int) -> None:
   from rliable import library
 
   taus = np.linspace(0.0, 1.0, 101)
-  profiles, cis = library.create_performance_profile(scores, taus, reps=reps)
+  with stats.seeded(0):
+    profiles, cis = library.create_performance_profile(scores, taus, reps=reps)
   fig = Figure(figsize=(6, 4))
   ax = fig.subplots()
   for lab, p in profiles.items():
@@ -409,7 +411,7 @@ def report(
     "baseline": baseline,
     "tasks": {
       task: {
-        "algo": tasks[task][0].config["algo"],
+        "algo": ", ".join(sorted({v.config["algo"] for v in tasks[task]})),
         "steps": t["steps"],
         "budget": _budget(tasks[task][0].config, t["steps"][-1]),
         "variants": t["rows"],

@@ -10,6 +10,7 @@ the unpaired analogue (Mann-Whitney U), and Holm's correction; scipy supplies th
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
 from collections.abc import Callable
@@ -56,22 +57,28 @@ def steps_to_threshold(
   return out, reached
 
 
-def _rliable(scores: dict, func: Callable, reps: int, seed: int):
-  """rliable's interval estimates, reproducible: its StratifiedBootstrap draws from numpy's
-  global generator whatever ``random_state`` says (rliable 1.2), so that is seeded too, and
-  restored afterwards."""
-  from rliable import library
-
+@contextlib.contextmanager
+def seeded(seed: int):
+  """numpy's global generator seeded, and restored afterwards: rliable 1.2's StratifiedBootstrap
+  (and its performance profiles) draw from it whatever ``random_state`` says."""
   state = np.random.get_state()
   np.random.seed(seed)
   try:
     with warnings.catch_warnings():  # arch's notice that rliable's RandomState is deprecated
       warnings.simplefilter("ignore", FutureWarning)
-      return library.get_interval_estimates(
-        scores, func, reps=reps, random_state=np.random.RandomState(seed)
-      )
+      yield
   finally:
     np.random.set_state(state)
+
+
+def _rliable(scores: dict, func: Callable, reps: int, seed: int):
+  """rliable's interval estimates, reproducible (``seeded``)."""
+  from rliable import library
+
+  with seeded(seed):
+    return library.get_interval_estimates(
+      scores, func, reps=reps, random_state=np.random.RandomState(seed)
+    )
 
 
 def mean_iqm(x: np.ndarray, reps: int = REPS, seed: int = 0) -> dict[str, float]:
