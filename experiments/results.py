@@ -33,20 +33,25 @@ EXPERIMENTS: dict[str, tuple[list[str], float]] = {
     + ["experiments/cartpole_dpbrs"],
     800,
   ),
-  "cartpole_cross": (
-    ["experiments/cartpole_cross/runs/base", "experiments/cartpole_cross/runs/tap-cross"],
-    600,
-  ),
+  "cartpole_cross": (["experiments/cartpole_cross"], 600),
   "d4pg_support": (
     ["experiments/cartpole_balance_d4pg/runs/base", "experiments/d4pg_support"],
     800,
   ),
   "hurl_heuristic": ([f"{TD3}/base", "experiments/hurl_heuristic"], 800),
+  # Across two tasks (one threshold for both: swingup's).
+  "cartpole_tasks": (
+    [f"{TD3}/base", f"{TD3}/tap-self"]
+    + ["experiments/cartpole_cross/runs/base", "experiments/cartpole_cross/runs/tap-self"],
+    600,
+  ),
 }
 OTHER = {
   "bf16_learning": "float32 vs bf16 matmuls, same seeds: `experiments/bf16_learning/report.py`",
   "sweep_demo": "a --sweep run against separate runs: `experiments/sweep_demo/report.py`",
   "quadruped_port": "the quadruped port's 10-seed TAP-Self smoke run (no Base run)",
+  "fig4_tsne": "the paper's Fig. 4: t-SNE of Base and TAP-Self replay samples",
+  "potentials_finger": "short finger_spin runs behind the potentials notebook",
   "make_train": "the `make train` default, timed",
 }
 
