@@ -49,17 +49,19 @@ def learning_curve(
   title: str = "",
   return_range: tuple[float, float] | None = None,
   reps: int = stats.REPS,
+  bands: dict[str, tuple[np.ndarray, ...]] | None = None,
 ) -> None:
   """Writes a PNG with one mean curve and 95% bootstrap band per run label (thin per-seed lines
-  under ``SEED_LINES`` seeds). Uses a bare ``matplotlib.figure.Figure``, not pyplot: the
-  caller's backend and open figures (a notebook's inline plots) are left as they were."""
+  under ``SEED_LINES`` seeds; ``bands``: each label's ``curve``, if already computed). Uses a
+  bare ``matplotlib.figure.Figure``, not pyplot: the caller's backend and open figures (a
+  notebook's inline plots) are left as they were."""
   from matplotlib.figure import Figure
 
   fig = Figure(figsize=(6, 4))
   ax = fig.subplots()
   for label, rows in runs.items():
-    steps, x = per_seed(rows)
-    _, mean, lo, hi = curve(rows, return_range, reps)
+    _, x = per_seed(rows)
+    steps, mean, lo, hi = bands[label] if bands else curve(rows, return_range, reps)
     (line,) = ax.plot(steps, mean, label=f"{label} ({len(x)} seeds)")
     ax.fill_between(steps, lo, hi, alpha=0.25, color=line.get_color())
     if len(x) < SEED_LINES:

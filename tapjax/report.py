@@ -226,7 +226,7 @@ def markdown(
       + " |",
       "|---:|" + "---:|" * len(variants),
     ]
-    bands = {v.label: plotting.curve(v.rows, reps=reps) for v in variants}
+    bands = table["bands"]
     all_steps = sorted(set().union(*(set(b[0].tolist()) for b in bands.values())))
     for s in all_steps:
       cells = []
@@ -390,6 +390,9 @@ def report(
   for v in variants:
     tasks.setdefault(v.task, []).append(v)
   tables = {task: task_table(vs, threshold, baseline, reps) for task, vs in tasks.items()}
+  for task, vs in tasks.items():  # one bootstrap per curve, for the table and the PNG
+    returns = (0.0, float(vs[0].config["episode_length"]))
+    tables[task]["bands"] = {v.label: plotting.curve(v.rows, returns, reps) for v in vs}
   tests = [t for table in tables.values() for t in table["tests"]]
   for t, p in zip(tests, stats.holm([t["p"] for t in tests]) if tests else [], strict=True):
     t["holm_p"] = p  # one family: every test of the report
@@ -404,6 +407,7 @@ def report(
       title=f"{task}, {vs[0].config['algo']}: mean, 95% bootstrap CI",
       return_range=(0.0, float(vs[0].config["episode_length"])),
       reps=reps,
+      bands=tables[task]["bands"],
     )
   result = {
     "command": command,
