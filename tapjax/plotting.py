@@ -4,7 +4,6 @@ seed's own curve too (a band from two or three seeds says little)."""
 
 from __future__ import annotations
 
-from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -17,12 +16,9 @@ SEED_LINES = 5
 
 def per_seed(rows: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
   """(steps, returns [seeds, steps]) of eval rows with keys step, seed, return, over the steps
-  every seed was evaluated at."""
-  by_seed = defaultdict(dict)
-  for r in rows:
-    by_seed[int(r["seed"])][int(r["step"])] = float(r["return"])
-  steps = sorted(set.intersection(*(set(v) for v in by_seed.values())))
-  return np.array(steps), np.array([[v[s] for s in steps] for _, v in sorted(by_seed.items())])
+  every seed was evaluated at (``stats.common_steps``)."""
+  steps = stats.common_steps(rows)
+  return np.array(steps), stats.per_seed(rows, steps, stats.seeds_of(rows)).astype(float)
 
 
 def curve(
@@ -34,7 +30,7 @@ def curve(
   """(steps, mean, lo, hi): the mean return over seeds per evaluation step and its 95%
   percentile-bootstrap interval, clipped to ``return_range`` (lo, hi) if given."""
   steps, x = per_seed(rows)
-  point, interval = stats._rliable(
+  point, interval = stats.interval_estimates(
     {"c": x[:, None, :]}, lambda s: s.mean(axis=0)[0], reps, seed
   )  # [seeds, 1 task, steps]: one interval per step
   lo, hi = interval["c"]

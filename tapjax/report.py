@@ -110,9 +110,9 @@ def paired(a: Variant, b: Variant) -> bool:
 
 def _common(variants: list[Variant]) -> tuple[list[int], list[int]]:
   """The evaluation steps and seeds that every variant of one task has."""
-  grids = [plotting.per_seed(v.rows)[0].tolist() for v in variants]
+  grids = [stats.common_steps(v.rows) for v in variants]
   steps = sorted(set.intersection(*map(set, grids)))
-  seeds = [sorted({r["seed"] for r in v.rows}) for v in variants]
+  seeds = [stats.seeds_of(v.rows) for v in variants]
   if len(steps) < 2:
     raise TapjaxError(
       f"the runs of task {variants[0].task} share fewer than two evaluation steps "

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import math
 import warnings
+from collections import defaultdict
 from collections.abc import Callable
 
 import numpy as np
@@ -20,6 +21,19 @@ from scipy import stats
 
 RESAMPLES = 10_000  # the experiment scripts' paired bootstraps
 REPS = 2000  # ``tapjax report``'s rliable bootstraps (--reps)
+
+
+def common_steps(rows: list[dict]) -> list[int]:
+  """The evaluation steps at which every seed of an evals.csv's rows was evaluated."""
+  by_seed = defaultdict(set)
+  for r in rows:
+    by_seed[int(r["seed"])].add(int(r["step"]))
+  return sorted(set.intersection(*by_seed.values()))
+
+
+def seeds_of(rows: list[dict]) -> list[int]:
+  """The seed ids of an evals.csv's rows, sorted."""
+  return sorted({int(r["seed"]) for r in rows})
 
 
 def per_seed(rows: list[dict], steps: list[int], seeds: list[int]) -> np.ndarray:
@@ -71,8 +85,9 @@ def seeded(seed: int):
     np.random.set_state(state)
 
 
-def _rliable(scores: dict, func: Callable, reps: int, seed: int):
-  """rliable's interval estimates, reproducible (``seeded``)."""
+def interval_estimates(scores: dict, func: Callable, reps: int, seed: int):
+  """rliable's ``get_interval_estimates`` (point estimates and 95% stratified-bootstrap
+  intervals of ``func`` over ``scores``), reproducible (``seeded``)."""
   from rliable import library
 
   with seeded(seed):
@@ -87,7 +102,7 @@ def mean_iqm(x: np.ndarray, reps: int = REPS, seed: int = 0) -> dict[str, float]
   from rliable import metrics
 
   x = np.asarray(x, float).reshape(len(x), -1)
-  point, interval = _rliable(
+  point, interval = interval_estimates(
     {"x": x}, lambda s: np.array([metrics.aggregate_mean(s), metrics.aggregate_iqm(s)]), reps, seed
   )
   (mean, iqm), ((mean_lo, iqm_lo), (mean_hi, iqm_hi)) = point["x"], interval["x"]
@@ -109,7 +124,9 @@ def improvement(x: np.ndarray, y: np.ndarray, reps: int = REPS, seed: int = 0) -
 
   x = np.asarray(x, float).reshape(len(x), -1)
   y = np.asarray(y, float).reshape(len(y), -1)
-  point, interval = _rliable({"p": (x, y)}, metrics.probability_of_improvement, reps, seed)
+  point, interval = interval_estimates(
+    {"p": (x, y)}, metrics.probability_of_improvement, reps, seed
+  )
   lo, hi = np.ravel(interval["p"])
   return {"p": float(point["p"]), "lo": float(lo), "hi": float(hi)}
 
