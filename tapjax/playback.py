@@ -87,14 +87,24 @@ def load_policy(run_dir: Path, config: TrainConfig, step: int) -> Policy:
   if step not in in_checkpoints:
     targets, step = priors.restore_targets(run_dir, config, step)
     return Policy(targets.actor, step, f"target actor of {priors.POTENTIALS_DIR}/{step}")
+  states = restore_train_state(run_dir, config, step, without_buffers=True)
+  return Policy(states.agent.actor_params, step, f"online actor of checkpoints/{step}")
+
+
+def restore_train_state(
+  run_dir: Path, config: TrainConfig, step: int, without_buffers: bool = False
+) -> Any:
+  """Every member's train state at ``checkpoints/step`` of ``run_dir`` (trained with the resolved
+  ``config``): the state the trainer builds, its frozen prior (tap-same/cross/hurl) loaded as a
+  resume does, restored leaf by path; the replay buffers left at their initial values if
+  ``without_buffers``."""
   from tapjax.trainer import make_trainer
 
   prior = shaping.load_prior(config)
   prior_params = None if prior is None else sweep.per_member(prior.params, config)
   trainer = make_trainer(config, prior)
   like = jax.eval_shape(jax.vmap(trainer.init), sweep.member_seeds(config), prior_params)
-  states = checkpoint.restore(run_dir / "checkpoints", step, like, without_buffers=True)
-  return Policy(states.agent.actor_params, step, f"online actor of checkpoints/{step}")
+  return checkpoint.restore(run_dir / "checkpoints", step, like, without_buffers=without_buffers)
 
 
 def evaluate_returns(config: TrainConfig, actor_params: Any, episodes: int) -> np.ndarray:

@@ -2,11 +2,11 @@
 the replay buffers of a Base and a TAP-Self run at matched steps, with coverage statistics.
 
 For each task, the final checkpoints of RUNS/TASK-base and RUNS/TASK-tap-self (same task, seeds,
-steps) are restored with tapjax's own code (the TrainState the trainer builds, restored leaf by
-path by ``tapjax.checkpoint.restore``); ``--samples`` rows per variant are drawn uniformly without
-replacement from the filled rows of all its seeds' buffers (fixed numpy seed). Each row gives one
-feature vector ``[obs_tm1, a_tm1, r_t]`` (the compact layout stores ``obs_tm1`` per row, so no
-``obs_t`` is needed), standardised over the union of both variants, and the union is embedded
+steps) are restored with tapjax's own code (``tapjax.playback.restore_train_state``: the TrainState
+the trainer builds, restored leaf by path); ``--samples`` rows per variant are drawn uniformly
+without replacement from the filled rows of all its seeds' buffers (fixed numpy seed). Each row
+gives one feature vector ``[obs_tm1, a_tm1, r_t]`` (the compact layout stores ``obs_tm1`` per row,
+so no ``obs_t`` is needed), standardised over the union of both variants, and the union is embedded
 jointly by openTSNE (one map, fixed ``random_state``).
 
 Both variants of a seed take the same uniformly random actions for the first ``start_steps`` steps
@@ -44,9 +44,9 @@ from matplotlib.figure import Figure
 from openTSNE import TSNE
 from sklearn.neighbors import NearestNeighbors
 
-from tapjax import checkpoint, shaping, sweep
+from tapjax import checkpoint
 from tapjax.config import TrainConfig, resolve
-from tapjax.trainer import make_trainer
+from tapjax.playback import restore_train_state
 
 HERE = Path(__file__).resolve().parent
 VARIANTS = ("base", "tap-self")
@@ -61,12 +61,8 @@ def load_buffer(run_dir: Path) -> dict[str, Any]:
   order [n] (the row's position in its seed's write order: 0 is the oldest stored row), the
   checkpoint step and the config."""
   config = resolve(TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text())))
-  prior = shaping.load_prior(config)
-  prior_params = None if prior is None else sweep.per_member(prior.params, config)
-  trainer = make_trainer(config, prior)
-  like = jax.eval_shape(jax.vmap(trainer.init), sweep.member_seeds(config), prior_params)
   step = checkpoint.steps(run_dir / "checkpoints")[-1]
-  states = checkpoint.restore(run_dir / "checkpoints", step, like)
+  states = restore_train_state(run_dir, config, step)
   replay = jax.device_get(states.replay)
   capacity = replay.r_t.shape[1]
   parts: dict[str, list[np.ndarray]] = {k: [] for k in ("obs", "action", "reward", "seed", "order")}
