@@ -1,6 +1,7 @@
 """Trains one variant of a 10-seed comparison experiment, resumably.
 
-    python experiments/compare.py run DIR VARIANT [--algo td3] [--task T] [--prior RUN] ...
+    python experiments/compare.py run DIR VARIANT [--algo td3] [--task T] [--prior RUN]
+        [--shaping-scale ETA] ...
 
 Trains one variant (a shaping method) into DIR/runs/VARIANT with the paper's hyperparameters;
 by default 10 seeds and 100k steps (10% of the paper's 1e6-step cartpole budget, its Appendix
@@ -35,6 +36,7 @@ def run_variant(args) -> None:
     shaping=args.shaping or args.variant,
     prior=args.prior,
     prior_step=args.prior_step,
+    shaping_scale=args.shaping_scale,
     seeds=args.seeds,
     steps=args.steps,
     eval_every=10_000,
@@ -65,6 +67,7 @@ if __name__ == "__main__":
   parser.add_argument("--task", default="cartpole_balance")
   parser.add_argument("--prior", default=None)
   parser.add_argument("--prior-step", type=int, default=0)
+  parser.add_argument("--shaping-scale", type=float, default=1.0, help="eta (BSRS's scale)")
   parser.add_argument("--seeds", type=int, default=10)
   parser.add_argument("--steps", type=int, default=100_000)
   parser.add_argument("--potential-every", type=int, default=10_000)
