@@ -39,6 +39,8 @@ EXPERIMENTS: dict[str, tuple[list[str], float]] = {
     800,
   ),
   "hurl_heuristic": ([f"{TD3}/base", "experiments/hurl_heuristic"], 800),
+  # Not the whole folder: its runs/prior is HuRL's prior (Base to 50k), not a variant.
+  "hurl_mixed": ([f"{TD3}/base", "experiments/hurl_mixed/runs/hurl"], 800),
   # Across two tasks (one threshold for both: swingup's).
   "cartpole_tasks": (
     [f"{TD3}/base", f"{TD3}/tap-self"]
