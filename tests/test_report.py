@@ -39,6 +39,14 @@ def test_steps_to_threshold_holds_at_the_next_evaluation_interpolates_and_censor
   np.testing.assert_array_equal(reached, [True, True, True, False])
 
 
+def test_common_steps_and_seeds_of_eval_rows():
+  rows = [{"step": st, "seed": sd, "return": 1.0} for sd in (2, 10) for st in (0, 10_000)]
+  rows.append({"step": 20_000, "seed": 10, "return": 1.0})  # seed 2 has no 20k
+  assert stats.common_steps(rows) == [0, 10_000]
+  assert stats.seeds_of(rows) == [2, 10]  # numeric order, not "10" < "2"
+  np.testing.assert_array_equal(stats.per_seed(rows, [0, 10_000], [2, 10]), np.ones((2, 2)))
+
+
 def test_holm_and_the_paired_and_unpaired_differences():
   np.testing.assert_allclose(stats.holm([0.01, 0.04, 0.03]), [0.03, 0.06, 0.06])
   rng = np.random.default_rng(0)
