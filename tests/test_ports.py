@@ -41,6 +41,10 @@ from tapjax import ports
 from tapjax.envs import TASKS, load_playground, make_env
 from tapjax.ports import quadruped
 
+# One worker runs this module in order: test_one_compilation counts the compilations of the
+# tests before it, which under load distribution could run on the other worker.
+pytestmark = pytest.mark.xdist_group("ports")
+
 N_ENVS = 2
 RESYNC_STEPS = 60
 FREE_STEPS = 15
