@@ -17,6 +17,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from tapjax import priors
 from tapjax.config import TrainConfig
 from tapjax.envs import make_env
 from tapjax.heuristics import label_steps, make_rollout
@@ -32,7 +33,7 @@ print(
   f"load_prior (rollouts + fit, compile included): {time.time() - t:.1f} s; snapshots "
   f"{snapshot_steps(Path(prior_dir))}; final fit MSE per seed: {np.round(prior.fit_loss, 3)}"
 )
-prior_config, _, _ = load_targets(prior_dir)
+_, prior_config = priors.prior_config(config)  # the prior run's config; nothing restored
 env = make_env(task, config.episode_length)
 agent = prior_agent(prior_config)
 k = prior.prior_seeds[0]
