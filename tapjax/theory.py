@@ -19,9 +19,12 @@ floating-point precision:
   ``r + 2 gamma V(s') - V(s)``, whose fixed point is ``V = V*/2`` and ``Q = Q* - V*/2``
   (same greedy policy). Plain iteration of that operator need not contract (its linearisation
   ``2 gamma P - I`` can have modulus > 1), so ``tap_self_iteration`` damps it with a step size
-  (0.5 makes the contraction factor gamma). A hard target copy -- Phi fixed until the shaped
-  problem is solved, then refreshed -- maps Phi to V* - Phi and oscillates with period 2
-  (``tap_self_hard_target``); a Polyak target averages that map and converges to V*/2.
+  (0.5 makes the contraction factor gamma). With BSRS's scale eta on the shaping term the
+  target is ``r + (1 + eta) gamma V(s') - eta V(s)``: fixed point ``V = V*/(1 + eta)``,
+  ``Q = Q* - eta V*/(1 + eta)``, and the step ``1/(1 + eta)`` makes the factor gamma again.
+  A hard target copy -- Phi fixed until the shaped problem is solved, then refreshed -- maps
+  Phi to V* - Phi and oscillates with period 2 (``tap_self_hard_target``); a Polyak target
+  averages that map and converges to V*/2.
 
 A transition into a terminal state ends the episode: no bootstrap and no next potential.
 """
@@ -191,20 +194,28 @@ def theorem2(mdp: FiniteMDP, gamma: float, eps: float, phi: chex.Array) -> Theor
   return Theorem2Check(n_ns, n_s, bound_ns, bound_s)
 
 
-def tap_self_operator(mdp: FiniteMDP, q: chex.Array, gamma: float) -> chex.Array:
-  """TAP-Self target with Phi = V = max_a q: r + 2 gamma E[(1 - term') V(s')] - V(s). [S, A]."""
+def tap_self_operator(mdp: FiniteMDP, q: chex.Array, gamma: float, eta: float = 1.0) -> chex.Array:
+  """TAP-Self target with Phi = V = max_a q, shaping scaled by eta:
+  r + (1 + eta) gamma E[(1 - term') V(s')] - eta V(s). [S, A]."""
   chex.assert_shape(q, mdp.r.shape)
   v = q.max(-1)
-  return mdp.r + 2.0 * gamma * mdp.p @ (_continue(mdp) * v) - v[:, None]
+  return mdp.r + (1.0 + eta) * gamma * mdp.p @ (_continue(mdp) * v) - eta * v[:, None]
 
 
 @jax.jit
 def tap_self_iteration(
-  mdp: FiniteMDP, gamma: float, num_iters: int, lr: float = 0.5, q0: chex.Array | None = None
+  mdp: FiniteMDP,
+  gamma: float,
+  num_iters: int,
+  lr: float | None = None,
+  q0: chex.Array | None = None,
+  eta: float = 1.0,
 ) -> chex.Array:
-  """Damped iteration q <- q + lr (T_self q - q); its fixed point is Q* - V*/2. [S, A]."""
+  """Damped iteration q <- q + lr (T_self q - q), lr 1/(1 + eta) unless given; its fixed point
+  is Q* - eta V*/(1 + eta) (Q* - V*/2 at eta 1). [S, A]."""
   q0 = jnp.zeros_like(mdp.r) if q0 is None else q0
-  step = lambda _, q: q + lr * (tap_self_operator(mdp, q, gamma) - q)
+  lr = 1.0 / (1.0 + eta) if lr is None else lr
+  step = lambda _, q: q + lr * (tap_self_operator(mdp, q, gamma, eta) - q)
   return jax.lax.fori_loop(0, num_iters, step, q0)
 
 

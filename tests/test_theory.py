@@ -124,6 +124,20 @@ def test_tap_self_fixed_point_is_half_the_value(terminal):
     np.testing.assert_array_equal(theory.greedy(q)[keep], theory.greedy(q_star)[keep])
 
 
+@pytest.mark.parametrize("eta", [0.0, 0.5, 2.0])
+def test_tap_self_fixed_point_with_a_shaping_scale(eta):
+  # BSRS's eta (experiments/cartpole_eta): V = V*/(1 + eta), the greedy policy kept.
+  mdp = mdps(1)[0]
+  q_star = theory.solve_q_star(mdp, GAMMA)
+  v_star = q_star.max(-1)
+  expected = q_star - eta * v_star[:, None] / (1 + eta)
+  residual = theory.tap_self_operator(mdp, expected, GAMMA, eta) - expected
+  assert float(theory.sup_norm(mdp, residual)) < 1e-4
+  q = theory.tap_self_iteration(mdp, GAMMA, 400, eta=eta)
+  assert float(theory.sup_norm(mdp, q.max(-1) - v_star / (1 + eta))) < 1e-4
+  np.testing.assert_array_equal(theory.greedy(q)[mdp.mask], theory.greedy(q_star)[mdp.mask])
+
+
 def test_tap_self_undamped_iteration_diverges_on_a_cycle():
   # Deterministic 2-cycle: P has eigenvalue -1, so 2 gamma P - I has one of modulus 1 + 2 gamma.
   p = jnp.array([[[0.0, 1.0]], [[1.0, 0.0]]])
