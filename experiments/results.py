@@ -41,6 +41,8 @@ EXPERIMENTS: dict[str, tuple[list[str], float]] = {
   "hurl_heuristic": ([f"{TD3}/base", "experiments/hurl_heuristic"], 800),
   # Not the whole folder: its runs/prior is HuRL's prior (Base to 50k), not a variant.
   "hurl_mixed": ([f"{TD3}/base", "experiments/hurl_mixed/runs/hurl"], 800),
+  # eta = 0 is Base's targets (the committed Base run), eta = 1 the committed TAP-Self run.
+  "cartpole_eta": ([f"{TD3}/base", f"{TD3}/tap-self", "experiments/cartpole_eta/runs/eta0.5"], 800),
   # Across two tasks (one threshold for both: swingup's).
   "cartpole_tasks": (
     [f"{TD3}/base", f"{TD3}/tap-self"]
