@@ -42,7 +42,7 @@ EXPERIMENTS: dict[str, tuple[list[str], float]] = {
   # Not the whole folder: its runs/prior is HuRL's prior (Base to 50k), not a variant.
   "hurl_mixed": ([f"{TD3}/base", "experiments/hurl_mixed/runs/hurl"], 800),
   # eta = 0 is Base's targets (the committed Base run), eta = 1 the committed TAP-Self run.
-  "cartpole_eta": ([f"{TD3}/base", f"{TD3}/tap-self", "experiments/cartpole_eta/runs/eta0.5"], 800),
+  "cartpole_eta": ([f"{TD3}/base", f"{TD3}/tap-self", "experiments/cartpole_eta"], 800),
   # Across two tasks (one threshold for both: swingup's).
   "cartpole_tasks": (
     [f"{TD3}/base", f"{TD3}/tap-self"]
