@@ -105,37 +105,27 @@ def test_theorem2_bound_formula():
   assert theory.theorem2_bound(1.0, 0.5, 0.9) == 0.0
 
 
+@pytest.mark.parametrize("eta", [1.0, 0.0, 0.5, 2.0])
 @pytest.mark.parametrize("terminal", [False, True])
-def test_tap_self_fixed_point_is_half_the_value(terminal):
+def test_tap_self_fixed_point_is_the_value_over_one_plus_eta(terminal, eta):
+  # eta 1 is the paper's TAP-Self (V = V*/2); others are BSRS's scale (experiments/cartpole_eta).
   for mdp in mdps(3):
     if terminal:
       mdp = mdp._replace(terminal=jnp.arange(6) == 0, mask=jnp.arange(6) != 0)
     q_star = theory.solve_q_star(mdp, GAMMA)
     v_star = q_star.max(-1)
-    expected = q_star - v_star[:, None] / 2
-    # Q* - V*/2 is a fixed point of r + 2 gamma V(s') - V(s), independently of any iteration ...
-    residual = theory.tap_self_operator(mdp, expected, GAMMA) - expected
+    expected = q_star - eta * v_star[:, None] / (1 + eta)
+    # Q* - eta V*/(1 + eta) is a fixed point of r + (1 + eta) gamma V(s') - eta V(s),
+    # independently of any iteration ...
+    residual = theory.tap_self_operator(mdp, expected, GAMMA, eta) - expected
     assert float(theory.sup_norm(mdp, residual)) < 1e-4
-    # ... and the damped iteration from 0 finds it, with V = V*/2 and the same greedy policy.
-    q = theory.tap_self_iteration(mdp, GAMMA, 400)
+    # ... and the damped iteration from 0 finds it, with V = V*/(1 + eta) and the same greedy
+    # policy.
+    q = theory.tap_self_iteration(mdp, GAMMA, 400, eta=eta)
     assert float(theory.sup_norm(mdp, q - expected)) < 1e-4
-    assert float(theory.sup_norm(mdp, q.max(-1) - v_star / 2)) < 1e-4
+    assert float(theory.sup_norm(mdp, q.max(-1) - v_star / (1 + eta))) < 1e-4
     keep = np.asarray(mdp.mask)
     np.testing.assert_array_equal(theory.greedy(q)[keep], theory.greedy(q_star)[keep])
-
-
-@pytest.mark.parametrize("eta", [0.0, 0.5, 2.0])
-def test_tap_self_fixed_point_with_a_shaping_scale(eta):
-  # BSRS's eta (experiments/cartpole_eta): V = V*/(1 + eta), the greedy policy kept.
-  mdp = mdps(1)[0]
-  q_star = theory.solve_q_star(mdp, GAMMA)
-  v_star = q_star.max(-1)
-  expected = q_star - eta * v_star[:, None] / (1 + eta)
-  residual = theory.tap_self_operator(mdp, expected, GAMMA, eta) - expected
-  assert float(theory.sup_norm(mdp, residual)) < 1e-4
-  q = theory.tap_self_iteration(mdp, GAMMA, 400, eta=eta)
-  assert float(theory.sup_norm(mdp, q.max(-1) - v_star / (1 + eta))) < 1e-4
-  np.testing.assert_array_equal(theory.greedy(q)[mdp.mask], theory.greedy(q_star)[mdp.mask])
 
 
 def test_tap_self_undamped_iteration_diverges_on_a_cycle():
