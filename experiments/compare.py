@@ -1,14 +1,16 @@
 """Trains one variant of a 10-seed comparison experiment, resumably.
 
     python experiments/compare.py run DIR VARIANT [--algo td3] [--task T] [--prior RUN]
-        [--shaping-scale ETA] ...
+        [--shaping-scale ETA] [--seed S --seeds N --part] ...
 
 Trains one variant (a shaping method) into DIR/runs/VARIANT with the paper's hyperparameters;
 by default 10 seeds and 100k steps (10% of the paper's 1e6-step cartpole budget, its Appendix
 B), eval every 10k; checkpointing every 10k steps and resuming from the last checkpoint when
 rerun, so a run cut off by a session limit continues where it stopped (and a rerun with other
-flags is refused). The statistics are ``tapjax report``'s; ``experiments/results.py`` holds
-each experiment's report command.
+flags is refused). With ``--part`` it trains seeds S .. S+N-1 into
+DIR/runs/VARIANT/seeds-S-(S+N-1), one part of a variant too long for one session; ``tapjax
+report`` reads the parts as one variant (seed i is the same in any part). The statistics are
+``tapjax report``'s; ``experiments/results.py`` holds each experiment's report command.
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ def run_variant(args) -> None:
 
   jax.config.update("jax_compilation_cache_dir", str(ROOT / ".jax_cache"))
   out = Path(args.dir) / "runs" / args.variant
+  if args.part:
+    out = out / f"seeds-{args.seed}-{args.seed + args.seeds - 1}"
   config = TrainConfig(
     task=args.task,
     algo=args.algo,
@@ -37,6 +41,7 @@ def run_variant(args) -> None:
     prior=args.prior,
     prior_step=args.prior_step,
     shaping_scale=args.shaping_scale,
+    seed=args.seed,
     seeds=args.seeds,
     steps=args.steps,
     eval_every=10_000,
@@ -69,6 +74,8 @@ if __name__ == "__main__":
   parser.add_argument("--prior-step", type=int, default=0)
   parser.add_argument("--shaping-scale", type=float, default=1.0, help="eta (BSRS's scale)")
   parser.add_argument("--seeds", type=int, default=10)
+  parser.add_argument("--seed", type=int, default=0, help="the first seed")
+  parser.add_argument("--part", action="store_true", help="train one part of the variant (above)")
   parser.add_argument("--steps", type=int, default=100_000)
   parser.add_argument("--potential-every", type=int, default=10_000)
   run_variant(parser.parse_args())

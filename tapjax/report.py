@@ -3,7 +3,10 @@ training runs, as a Markdown table and PNGs.
 
 Each RUN_DIR is a run directory (one with an ``evals.csv``), a directory of them (a ``--sweep``
 run's grid points), or an experiment folder with a ``runs/`` subdirectory; each run is one
-variant, named after its directory. Variants are grouped by task. Per task, over the evaluation
+variant, named after its directory. A directory with no ``config.json`` whose subdirectories
+are runs of one config over disjoint seeds (``--seed S --seeds N`` each, so a long variant can
+be trained in parts), each named ``seeds-A-B``, is one variant of all their seeds: seed i is
+the same in any part. Variants are grouped by task. Per task, over the evaluation
 steps every variant shares (the common range, so that no variant's AUC covers more steps than
 another's), each variant's seeds give three per-seed metrics:
 
@@ -59,17 +62,38 @@ class Variant:
   path: Path
   config: dict[str, Any]
   rows: list[dict[str, Any]]
+  parts: list[Path] = dataclasses.field(default_factory=list)  # run dirs; [path] if one
+
+  def __post_init__(self):
+    self.parts = self.parts or [self.path]
 
   @property
   def task(self) -> str:
     return self.config["task"]
 
 
+# Config fields in which the parts of a variant trained in parts may differ.
+PART_FIELDS = ("seed", "seeds", "out")
+
+
+def _is_run(d: Path) -> bool:
+  return (d / "evals.csv").exists()
+
+
+def _parts(d: Path) -> list[Path]:
+  """The runs of a variant trained in parts: ``d`` has no config.json (a sweep's directory has
+  one) and its subdirectories are runs named ``seeds-A-B``."""
+  if not d.is_dir() or _is_run(d) or (d / "config.json").exists():
+    return []
+  runs = sorted(p for p in d.iterdir() if _is_run(p))
+  return runs if runs and all(p.name.startswith("seeds-") for p in runs) else []
+
+
 def _run_dirs(path: Path) -> list[Path]:
-  if (path / "evals.csv").exists():
+  if _is_run(path) or _parts(path):
     return [path]
   for where in (path, path / "runs"):
-    found = where.is_dir() and sorted(d for d in where.iterdir() if (d / "evals.csv").exists())
+    found = where.is_dir() and sorted(d for d in where.iterdir() if _is_run(d) or _parts(d))
     if found:
       return found
   raise TapjaxError(
@@ -78,22 +102,44 @@ def _run_dirs(path: Path) -> list[Path]:
   )
 
 
+def _config(d: Path) -> dict[str, Any]:
+  if not (d / "config.json").exists():
+    raise TapjaxError(f"{d} has an evals.csv but no config.json: not a tapjax run directory")
+  return json.loads((d / "config.json").read_text())
+
+
+def _load_variant(d: Path) -> Variant:
+  from tapjax.train import _read_csv
+
+  parts = _parts(d) or [d]
+  configs, rows = [_config(p) for p in parts], [_read_csv(p / "evals.csv") for p in parts]
+  for p, r in zip(parts, rows, strict=True):
+    if not r:
+      raise TapjaxError(f"{p / 'evals.csv'} holds no evaluations yet")
+  if len(parts) == 1:
+    return Variant(d.name, d, configs[0], rows[0])
+  same = [{k: v for k, v in c.items() if k not in PART_FIELDS} for c in configs]
+  if any(c != same[0] for c in same):
+    diff = sorted({k for c in same for k in c if c.get(k) != same[0].get(k)})
+    raise TapjaxError(
+      f"{d}: its parts {', '.join(p.name for p in parts)} differ in {', '.join(diff)}; the "
+      f"parts of one variant may differ only in {', '.join(PART_FIELDS)}"
+    )
+  seeds = [stats.seeds_of(r) for r in rows]
+  if len({i for s in seeds for i in s}) < sum(map(len, seeds)):
+    raise TapjaxError(f"{d}: its parts {', '.join(p.name for p in parts)} share seeds")
+  first = min(c["seed"] for c in configs)
+  config = configs[0] | {"seed": first, "seeds": sum(map(len, seeds)), "out": str(d)}
+  return Variant(d.name, d, config, [x for r in rows for x in r], parts)
+
+
 def load(paths: list[str | Path]) -> list[Variant]:
   """The variants under ``paths`` (see the module docstring), named after their directories;
   two of one task with one name are told apart by the folder above their ``runs/``."""
-  from tapjax.train import _read_csv
-
   dirs = [d for p in paths for d in _run_dirs(Path(p))]
   if len(set(dirs)) < len(dirs):
     raise TapjaxError("a run directory was given twice: " + ", ".join(map(str, dirs)))
-  out = []
-  for d in dirs:
-    if not (d / "config.json").exists():
-      raise TapjaxError(f"{d} has an evals.csv but no config.json: not a tapjax run directory")
-    rows = _read_csv(d / "evals.csv")
-    if not rows:
-      raise TapjaxError(f"{d / 'evals.csv'} holds no evaluations yet")
-    out.append(Variant(d.name, d, json.loads((d / "config.json").read_text()), rows))
+  out = [_load_variant(d) for d in dirs]
   for v in out:  # one name twice in a task: the folder above runs/ tells them apart
     if sum(w.label.split("/")[-1] == v.label and w.task == v.task for w in out) > 1:
       parent = v.path.parent.parent if v.path.parent.name == "runs" else v.path.parent
@@ -281,7 +327,7 @@ def _support_lines(variants: list[Variant]) -> list[str]:
 
   clipped = {}
   for v in variants:
-    rows = _read_csv(v.path / "metrics.csv")
+    rows = [r for p in v.parts for r in _read_csv(p / "metrics.csv")]
     rows = [r for r in rows if not math.isnan(r.get("clipped_low", math.nan))]  # trained chunks
     if rows:
       clipped[v.label] = (v, rows)

@@ -167,3 +167,22 @@ def test_a_run_with_fewer_seeds_is_paired_on_the_seeds_both_have(tmp_path):
   ]
   assert t["paired"] and t["seeds"] == "3 paired" and t["diff"] == pytest.approx(50.0)
   assert t["p"] == t["min_p"] == 0.25  # every seed better, yet 3 seeds cannot reach 5%
+
+
+def test_a_variant_trained_in_seed_parts_is_one_variant_paired_with_the_whole_run(tmp_path):
+  x = np.linspace(0, 800, 5) + np.arange(10)[:, None]
+  write_run(tmp_path / "exp" / "runs" / "base", x, seeds=10)
+  parts = tmp_path / "exp" / "runs" / "tap-self"
+  write_run(parts / "seeds-0-4", x[:5] + 50.0, seeds=5)
+  write_run(parts / "seeds-5-9", x[5:] + 50.0, seed=5, seeds=5)
+  (table,) = report([tmp_path / "exp"], tmp_path / "out", reps=100)["tasks"].values()
+  assert table["variants"]["tap-self"]["seeds"] == 10
+  (t,) = [t for t in table["tests"] if t["metric"] == "final"]
+  assert t["paired"] and t["seeds"] == "10 paired" and t["diff"] == pytest.approx(50.0)
+  write_run(parts / "seeds-8-9", x[8:], seed=8, seeds=2)
+  with pytest.raises(TapjaxError, match="tap-self: its parts .* share seeds"):
+    load([tmp_path / "exp"])
+  (parts / "seeds-8-9" / "evals.csv").unlink()
+  write_run(parts / "seeds-20-20", x[:1], seed=20, seeds=1, start_steps=100)
+  with pytest.raises(TapjaxError, match="differ in start_steps; the parts of one variant"):
+    load([tmp_path / "exp"])
