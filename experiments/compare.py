@@ -9,7 +9,7 @@ B), eval every 10k; checkpointing every 10k steps and resuming from the last che
 rerun, so a run cut off by a session limit continues where it stopped (and a rerun with other
 flags is refused). With ``--part`` it trains seeds S .. S+N-1 into
 DIR/runs/VARIANT/seeds-S-(S+N-1), one part of a variant too long for one session; ``tapjax
-report`` reads the parts as one variant (seed i is the same in any part). The statistics are
+report`` reads the parts as one variant (seed i has the same keys in any part). The statistics are
 ``tapjax report``'s; ``experiments/results.py`` holds each experiment's report command.
 """
 

@@ -5,10 +5,11 @@ Each RUN_DIR is a run directory (one with an ``evals.csv``), a directory of them
 run's grid points), or an experiment folder with a ``runs/`` subdirectory; each run is one
 variant, named after its directory. A directory with no ``config.json`` whose subdirectories
 are runs of one config over disjoint seeds (``--seed S --seeds N`` each, so a long variant can
-be trained in parts), each named ``seeds-A-B``, is one variant of all their seeds: seed i is
-the same in any part. Variants are grouped by task. Per task, over the evaluation
-steps every variant shares (the common range, so that no variant's AUC covers more steps than
-another's), each variant's seeds give three per-seed metrics:
+be trained in parts), each named ``seeds-A-B``, is one variant of all their seeds: seed i has
+the same keys, initial networks and evaluation states in any part. Variants are grouped by
+task. Per task, over the evaluation steps every variant shares (the common range, so that no
+variant's AUC covers more steps than another's), each variant's seeds give three per-seed
+metrics:
 
 - final: the evaluation return at the last common step;
 - AUC: the trapezoid mean evaluation return over the common range;
