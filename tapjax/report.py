@@ -117,8 +117,8 @@ def _load_variant(d: Path) -> Variant:
   for p, r in zip(parts, rows, strict=True):
     if not r:
       raise TapjaxError(f"{p / 'evals.csv'} holds no evaluations yet")
-  if len(parts) == 1:
-    return Variant(d.name, d, configs[0], rows[0])
+  if len(parts) == 1:  # a run, or a variant with one part so far
+    return Variant(d.name, d, configs[0], rows[0], parts)
   same = [{k: v for k, v in c.items() if k not in PART_FIELDS} for c in configs]
   if any(c != same[0] for c in same):
     diff = sorted({k for c in same for k in c if c.get(k) != same[0].get(k)})

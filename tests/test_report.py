@@ -174,6 +174,8 @@ def test_a_variant_trained_in_seed_parts_is_one_variant_paired_with_the_whole_ru
   write_run(tmp_path / "exp" / "runs" / "base", x, seeds=10)
   parts = tmp_path / "exp" / "runs" / "tap-self"
   write_run(parts / "seeds-0-4", x[:5] + 50.0, seeds=5)
+  (one,) = load([parts])  # one part so far: its metrics.csv is the part's, not the folder's
+  assert one.label == "tap-self" and one.parts == [parts / "seeds-0-4"]
   write_run(parts / "seeds-5-9", x[5:] + 50.0, seed=5, seeds=5)
   (table,) = report([tmp_path / "exp"], tmp_path / "out", reps=100)["tasks"].values()
   assert table["variants"]["tap-self"]["seeds"] == 10
