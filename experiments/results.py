@@ -49,12 +49,7 @@ EXPERIMENTS: dict[str, tuple[list[str], float]] = {
     + ["experiments/cartpole_cross/runs/base", "experiments/cartpole_cross/runs/tap-self"],
     600,
   ),
-  # In progress: Base's two seed parts and those of TAP-Self that have ended (the folder's
-  # README says which); the whole folder once DPBRS's parts have run too.
-  "finger_spin": (
-    ["experiments/finger_spin/runs/base", "experiments/finger_spin/runs/tap-self"],
-    500,
-  ),
+  "finger_spin": (["experiments/finger_spin"], 500),
 }
 OTHER = {
   "bf16_learning": "float32 vs bf16 matmuls, same seeds: `experiments/bf16_learning/report.py`",
