@@ -18,6 +18,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from tapjax.config import read_saved
 from tapjax.report import report
 
 ROOT = Path(__file__).parents[1]
@@ -153,7 +154,7 @@ def redraw_run_curves() -> list[Path]:
     run = png.parent
     if not (run / "evals.csv").exists() or not (run / "config.json").exists():
       continue
-    config = json.loads((run / "config.json").read_text())
+    config = read_saved(json.loads((run / "config.json").read_text()))
     label = config["shaping"]
     plotting.run_plot(
       {label: _read_csv(run / "evals.csv")}, png, config["algo"], config["task"],

@@ -4,9 +4,10 @@
 
 Prints a table and writes ``benchmarks/<task>.json`` and ``benchmarks/<task>.md``:
 
-* physics only: env steps/s of the MJX task with 10 envs (``--full``: also 1 env, and
-  Playground's bare ``step`` beside tapjax's env, which also draws a fresh reset state every
-  step);
+* physics only: env steps/s of the MJX task with 10 envs (``--full``: also 1 env, and the
+  task's own bare ``step`` beside tapjax's env, which also draws a fresh reset state every
+  step); ``tapjax bench --suites`` instead times every task of tapjax's own suite beside
+  Playground's port of it, interleaved, and writes OUT/suites.{json,md};
 * update only: TD3 / D4PG updates/s, Base / TAP-Self, float32 / bfloat16 matmuls
   (``--matmul-dtypes``), 10 seeds (``--full``: and 1), of the
   trainer's own ``update_step`` (sampling, the bound shaping method, the agent's update) on a
@@ -137,36 +138,142 @@ def gemm_rate(dtype: str = "float32", n: int = 2048, reps: int = 5) -> float:
   return 2.0 * n**3 / t / 1e9
 
 
+def _physics_call(task: str, num_envs: int, steps: int, bare: bool = False) -> Any:
+  """A compiled call (blocking) that steps ``num_envs`` envs of ``task`` ``steps`` times in one
+  ``lax.scan`` at a zero action: tapjax's env (it also draws a fresh reset state every step),
+  or if ``bare`` the task's own ``step``. Compiled here, by a first call."""
+  import jax
+  import jax.numpy as jnp
+
+  from tapjax.envs import load_task, make_env
+
+  env = make_env(task)
+  keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
+  action = jnp.zeros((num_envs, env.action_dim))
+  if bare:
+    inner = load_task(task)
+    step_fn, state = jax.vmap(inner.step), jax.jit(jax.vmap(inner.reset))(keys)
+  else:
+    step_fn, state = (lambda s, a: jax.vmap(env.step)(s, a)[0]), jax.jit(jax.vmap(env.reset))(keys)
+
+  def body(s, _):
+    return step_fn(s, action), None
+
+  fn = jax.jit(lambda s: jax.lax.scan(body, s, None, length=steps)[0])
+  call = lambda: jax.block_until_ready(fn(state))  # noqa: E731
+  call()
+  return call
+
+
 def physics(
   task: str, num_envs: int, steps: int = 200, reps: int = 3, bare: bool = True
 ) -> dict[str, float]:
   """Env steps/s of ``num_envs`` envs stepped ``steps`` times under one jit: tapjax's env and,
-  if ``bare``, Playground's own step (no fresh reset draw; its compile costs about a minute at
-  humanoid sizes)."""
-  import jax
-  import jax.numpy as jnp
-
-  from tapjax.envs import load_playground, make_env
-
-  env, inner = make_env(task), load_playground(task)
-  keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
-  action = jnp.zeros((num_envs, env.action_dim))
-
-  def scan(step_fn, state):
-    def body(s, _):
-      return step_fn(s, action), None
-
-    return jax.lax.scan(body, state, None, length=steps)[0]
-
-  wrapped = jax.jit(lambda s: scan(lambda s, a: jax.vmap(env.step)(s, a)[0], s))
-  s_wrapped = jax.jit(jax.vmap(env.reset))(keys)
-  _, t_w = _median_time(lambda: jax.block_until_ready(wrapped(s_wrapped)), reps)
-  result = {"tapjax_env": num_envs * steps / t_w}
+  if ``bare``, the task's own bare step (no fresh reset draw; its compile costs about a minute
+  at humanoid sizes)."""
+  result = {
+    "tapjax_env": num_envs * steps / _median_time(_physics_call(task, num_envs, steps), reps)[1]
+  }
   if bare:
-    bare_fn = jax.jit(lambda s: scan(jax.vmap(inner.step), s))
-    s_bare = jax.jit(jax.vmap(inner.reset))(keys)
-    _, t_b = _median_time(lambda: jax.block_until_ready(bare_fn(s_bare)), reps)
-    result["playground_step"] = num_envs * steps / t_b
+    call = _physics_call(task, num_envs, steps, bare=True)
+    result["bare_step"] = num_envs * steps / _median_time(call, reps)[1]
+  return result
+
+
+def suite_physics(
+  tasks: list[str], num_envs: int = 10, steps: int = 200, reps: int = 3
+) -> list[dict[str, Any]]:
+  """Env steps/s of each of ``tasks`` (tapjax's own ports) beside Playground's port of it, with
+  ``num_envs`` envs through tapjax's env (fresh reset draws included), interleaved: after
+  both compile, ``reps`` rounds of (ours, Playground's), so a drift of the machine's speed
+  moves both alike. Each row: the median and range of each, and their ratio (ours /
+  Playground's) as the median and range of the ratios within a round."""
+  from tapjax.envs import PLAYGROUND_PREFIX, TASKS
+
+  rows = []
+  for task in tasks:
+    theirs = PLAYGROUND_PREFIX + task
+    calls = {"tapjax": _physics_call(task, num_envs, steps)}
+    if theirs in TASKS:
+      calls["playground"] = _physics_call(theirs, num_envs, steps)
+    rates: dict[str, list[float]] = {k: [] for k in calls}
+    for _ in range(reps):
+      for name, call in calls.items():
+        t0 = time.perf_counter()
+        call()
+        rates[name].append(num_envs * steps / (time.perf_counter() - t0))
+    row: dict[str, Any] = {"task": task, "envs": num_envs, "steps": steps, "reps": reps}
+    for name, r in rates.items():
+      row[name] = {"median": float(np.median(r)), "min": min(r), "max": max(r)}
+    if "playground" in rates:
+      ratios = [a / b for a, b in zip(rates["tapjax"], rates["playground"], strict=True)]
+      row["ratio"] = {"median": float(np.median(ratios)), "min": min(ratios), "max": max(ratios)}
+    rows.append(row)
+    print(json.dumps(row), flush=True)
+  return rows
+
+
+def suite_table(rows: list[dict[str, Any]], header: str) -> str:
+  """Markdown table of ``suite_physics`` rows."""
+  lines = [
+    header,
+    "",
+    "| task | tapjax env-steps/s | Playground env-steps/s | tapjax / Playground |",
+    "|---|---:|---:|---:|",
+  ]
+  for r in rows:
+    cells = []
+    for key in ("tapjax", "playground", "ratio"):
+      v = r.get(key)
+      fmt = "{:.2f}" if key == "ratio" else "{:,.0f}"
+      cells.append(
+        "(no port)"
+        if v is None
+        else f"{fmt.format(v['median'])} ({fmt.format(v['min'])}-{fmt.format(v['max'])})"
+      )
+    lines.append(f"| {r['task']} | " + " | ".join(cells) + " |")
+  return "\n".join(lines) + "\n"
+
+
+def _suites_main(args: argparse.Namespace, argv: list[str] | None) -> dict[str, Any]:
+  """``tapjax bench --suites``: ``suite_physics`` over the tasks given (all of tapjax's own)."""
+  import platform
+
+  import jax
+
+  from tapjax.envs import TASKS
+
+  ours = sorted(t for t, spec in TASKS.items() if spec.source == "tapjax")
+  unknown = sorted(set(args.suites) - set(ours))
+  if unknown:
+    raise TapjaxError(
+      f"--suites {' '.join(unknown)}: not a task of tapjax's own suite; valid: {', '.join(ours)}"
+    )
+  outputs = [Path(args.out) / f"suites.{ext}" for ext in ("json", "md")]
+  existing = [str(p) for p in outputs if p.exists()]
+  if existing and not args.overwrite:
+    raise TapjaxError(
+      f"{' and '.join(existing)} already exist; pass --overwrite to replace them, or another --out"
+    )
+  t0 = time.perf_counter()
+  rows = suite_physics(args.suites or ours, 10, args.physics_steps, reps=3)
+  command = "tapjax bench " + " ".join(argv if argv is not None else sys.argv[1:])
+  machine = f"{platform.processor() or platform.machine()}, {jax.default_backend()}, " + (
+    f"{len(__import__('os').sched_getaffinity(0))} cores"
+  )
+  result = {"command": command, "machine": machine, "date": time.strftime("%Y-%m-%d")}
+  result |= {"rows": rows, "wall_s": time.perf_counter() - t0}
+  header = (
+    f"# tapjax bench --suites: physics env-steps/s, 10 envs, tapjax's env (a fresh reset draw "
+    f"every step)\n\n`{command}` on {machine}, {result['date']}, {result['wall_s']:.0f} s. Each "
+    "cell: median (min-max) of 3 timed calls of a 10-env x "
+    f"{args.physics_steps}-step scan, ours and Playground's interleaved; the ratio is the "
+    "median (min-max) of the 3 within-round ratios."
+  )
+  outputs[0].parent.mkdir(parents=True, exist_ok=True)
+  outputs[0].write_text(json.dumps(result, indent=2) + "\n")
+  outputs[1].write_text(suite_table(rows, header))
+  print(outputs[1].read_text())
   return result
 
 
@@ -361,8 +468,8 @@ def _table(result: dict[str, Any]) -> str:
   ]
   for p in r["physics"]:
     lines.append(f"| tapjax env (step + fresh reset state) | {p['envs']} | {p['tapjax_env']:.0f} |")
-    if "playground_step" in p:
-      lines.append(f"| Playground step alone | {p['envs']} | {p['playground_step']:.0f} |")
+    if "bare_step" in p:
+      lines.append(f"| the task's own step alone | {p['envs']} | {p['bare_step']:.0f} |")
   lines += [
     "",
     "| update only | matmul | seeds | updates/s | x float32 | GFLOP/update | matmul GFLOP/s "
@@ -486,6 +593,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     "(the same cores: it measures sharding's overhead, not a gain), else local devices",
   )
   parser.add_argument("--scaling-buffer", type=int, default=100_000, help="per member")
+  parser.add_argument(
+    "--suites",
+    nargs="*",
+    default=None,
+    metavar="TASK",
+    help="only physics: env-steps/s (10 envs) of these tasks of tapjax's own suite (none "
+    "given: all) beside Playground's port of each, interleaved; writes OUT/suites.{json,md}",
+  )
   parser.add_argument("--_e2e", default=None, help=argparse.SUPPRESS)
   args = parser.parse_args(argv)
   if args.seeds is None:
@@ -495,7 +610,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.full:
       args.e2e += ["td3:base:1", "d4pg:base:10", "d4pg:tap-self:10"]
 
-  outputs = [Path(args.out) / f"{args.task}.{ext}" for ext in ("json", "md")]
+  from tapjax.envs import file_safe
+
+  if args.suites is not None:
+    return _suites_main(args, argv)
+  name = file_safe(args.task)
+  outputs = [Path(args.out) / f"{name}.{ext}" for ext in ("json", "md")]
   existing = [str(p) for p in outputs if p.exists()]
   if existing and not args.overwrite and args._e2e is None:  # checked before any timing
     raise TapjaxError(
@@ -622,11 +742,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
   out = Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
-  (out / f"{args.task}.json").write_text(json.dumps(result, indent=2) + "\n")
+  outputs[0].write_text(json.dumps(result, indent=2) + "\n")
   table = _table(result)
-  (out / f"{args.task}.md").write_text(table)
+  outputs[1].write_text(table)
   print(table)
-  print(f"wrote {out / (args.task + '.json')} and .md; total {result['wall_s']:.0f} s")
+  print(f"wrote {outputs[0]} and .md; total {result['wall_s']:.0f} s")
   return result
 
 

@@ -78,24 +78,28 @@ def cmd_tasks(argv: list[str]) -> None:
     b = presets.paper_budget(task)
     return "" if b is None else f"{b.steps:.0e} / {b.eval_every:.0e}".replace("e+0", "e")
 
-  print(f"{'task':<26}{'obs':>5}{'act':>5}  {'paper budget':<13} port")
-  for name, spec in sorted(TASKS.items()):
-    port = (
-      f"Playground {spec.playground_name}" if spec.source == "playground" else "tapjax (own port)"
+  print(f"{'task':<36}{'obs':>5}{'act':>5}  {'paper budget':<13} source")
+  for name, spec in sorted(TASKS.items(), key=lambda item: (item[1].source != "tapjax", item[0])):
+    source = (
+      f"MuJoCo Playground's {spec.playground_name}"
+      if spec.source == "playground"
+      else "tapjax, dm_control's model and task"
     )
-    print(f"{name:<26}{spec.obs_dim:>5}{spec.action_dim:>5}  {budget(name):<13} {port}")
+    print(f"{name:<36}{spec.obs_dim:>5}{spec.action_dim:>5}  {budget(name):<13} {source}")
   print("\nNot available (tasks of the paper's environments that MJX cannot simulate):")
   for name, reason in sorted(presets.UNAVAILABLE.items()):
-    print(f"{name:<26}{reason}")
+    print(f"{name:<36}{reason}")
 
 
 TASKS_HELP = """usage: tapjax tasks
 
 Lists every task: observation and action sizes, the TAP paper's budget for the task's
 environment (steps / evaluation interval, its Appendix B; blank: the paper does not run it;
-walker's is tapjax's choice, the paper gives none), and whose MJX port it is (MuJoCo
-Playground's, or tapjax's own where Playground has none). Then the tasks of the paper's
-environments that MJX cannot simulate, with what MJX said."""
+walker's is tapjax's choice, the paper gives none), and its source: a bare name is tapjax's
+own port, built from dm_control's model and task code and checked against dm_control;
+playground/<task> is MuJoCo Playground's port (kept for comparison with Playground-based work:
+its physics and resets differ from dm_control's). Then the tasks of the paper's environments
+that MJX cannot simulate, with what MJX said."""
 
 
 def cmd_train(argv: list[str]) -> None:
@@ -187,8 +191,10 @@ def cmd_train(argv: list[str]) -> None:
 
 def default_out(config, now: datetime.datetime | None = None) -> str:
   """``runs/TASK-ALGO-SHAPING-YYYYmmdd-HHMMSS``: where a run without ``--out`` is written."""
+  from tapjax.envs import file_safe
+
   stamp = (now or datetime.datetime.now()).strftime("%Y%m%d-%H%M%S")
-  return f"runs/{config.task}-{config.algo}-{config.shaping}-{stamp}"
+  return f"runs/{file_safe(config.task)}-{config.algo}-{config.shaping}-{stamp}"
 
 
 def _version() -> str:

@@ -17,7 +17,12 @@ TAP_CRITICS = ("min", "q1")
 # The registries, so that `tapjax train --help` shows each enumerated flag's valid values (and a
 # new method or task appears there without touching this file). None of them imports this module.
 from tapjax.agents import ALGOS  # noqa: E402
-from tapjax.envs import TASKS  # noqa: E402
+from tapjax.envs import PLAYGROUND_PREFIX, TASKS  # noqa: E402
+
+CONFIG_FORMAT = 2
+"""config.json's ``format``: 2 from tapjax's own Control Suite on, where a bare task name means
+its task; 1 (no ``format`` key) before it, when a bare name meant Playground's port, which
+``TrainConfig.from_dict`` reads as ``playground/<task>`` so that a saved run keeps its task."""
 from tapjax.shaping import METHODS  # noqa: E402
 from tapjax.shaping.hurl import HEURISTICS as HURL_HEURISTICS  # noqa: E402
 
@@ -157,10 +162,11 @@ class TrainConfig:
     return min(self.buffer_size, self.steps)
 
   def to_json(self) -> str:
-    return json.dumps(dataclasses.asdict(self), indent=2)
+    return json.dumps({"format": CONFIG_FORMAT, **dataclasses.asdict(self)}, indent=2)
 
   @classmethod
   def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+    data = read_saved(data)
     fields = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - fields
     if unknown:
@@ -171,6 +177,16 @@ class TrainConfig:
       if name in data:
         data = {**data, name: tuple(data[name])}
     return cls(**data)
+
+
+def read_saved(data: dict[str, Any]) -> dict[str, Any]:
+  """A saved config.json's fields as this version means them: without its ``format`` key, and
+  a task saved in format 1 under a bare name of a Playground port renamed ``playground/<task>``
+  (``CONFIG_FORMAT``). Other fields unchanged."""
+  data = dict(data)
+  if data.pop("format", 1) < 2 and PLAYGROUND_PREFIX + str(data.get("task")) in TASKS:
+    data["task"] = PLAYGROUND_PREFIX + data["task"]
+  return data
 
 
 DEFAULT_POLICY_FREQ = {"td3": 2, "d4pg": 1}

@@ -1,4 +1,11 @@
-"""MJX ports of DeepMind Control Suite tasks (Playground's and tapjax.ports'), with time limits.
+"""MJX ports of DeepMind Control Suite tasks (tapjax's own and Playground's), with time limits.
+
+Two suites: a bare task name (``humanoid_walk``) is tapjax's own port (``tapjax.ports``, built
+from dm_control's models and task code and checked against dm_control); ``playground/<task>``
+is MuJoCo Playground's port, kept for comparison with Playground-based work (its physics and
+resets differ from dm_control's: experiments/playground_vs_dmc/table.md). A run directory
+saved before the faithful suite records bare names that meant Playground's ports;
+``tapjax.config`` reads those as ``playground/<task>``.
 
 Playground's own training wrapper is not used: it auto-resets to a cached first state and
 overwrites the final observation. Here every reset draws a fresh random initial state, a time
@@ -36,6 +43,10 @@ class TaskSpec(NamedTuple):
   source: str = "playground"  # "playground" (MuJoCo Playground's port) or "tapjax" (tapjax.ports)
 
 
+PLAYGROUND_PREFIX = "playground/"
+"""How Playground's ports are spelled: ``playground/cartpole_balance``."""
+
+
 def _snake(name: str) -> str:
   return re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
 
@@ -71,12 +82,18 @@ _PLAYGROUND_TASKS = {
 }
 
 TASKS: dict[str, TaskSpec] = {
-  _snake(name): TaskSpec(name, obs, act) for name, (obs, act) in _PLAYGROUND_TASKS.items()
-} | {
-  # Tasks Playground lacks, ported here against dm_control (adding one: tapjax/ports/__init__.py).
+  # tapjax's own suite, checked against dm_control (adding a task: tapjax/ports/__init__.py).
   name: TaskSpec(name, port.obs_dim, port.action_dim, "tapjax")
   for name, port in ports.PORTS.items()
+} | {
+  PLAYGROUND_PREFIX + _snake(name): TaskSpec(name, obs, act)
+  for name, (obs, act) in _PLAYGROUND_TASKS.items()
 }
+
+
+def file_safe(task: str) -> str:
+  """``task`` as one path component: ``playground/walker_walk`` -> ``playground-walker_walk``."""
+  return task.replace("/", "-")
 
 
 def task_spec(task: str) -> TaskSpec:
@@ -118,16 +135,17 @@ def _without_warp_absent_lines() -> Iterator[None]:
 
 
 @functools.cache
-def load_playground(task: str) -> Any:
-  """Builds the task's Playground ``MjxEnv`` with ``impl="jax"`` (Warp is 20-80x slower on CPU).
-
-  A Playground task comes from ``mujoco_playground.dm_control_suite``, a tapjax port
-  (``source == "tapjax"``) from ``tapjax.ports``; both are ``MjxEnv`` subclasses.
+def load_task(task: str) -> Any:
+  """Builds the task's MJX environment, always with ``impl="jax"`` (Warp is 20-80x slower on
+  CPU): a tapjax port (``source == "tapjax"``, a brax ``Env``) from ``tapjax.ports``, a
+  Playground task from ``mujoco_playground.dm_control_suite`` (an ``MjxEnv``). Both have
+  ``reset``, ``step``, ``mj_model``, ``dt`` and ``render``; their states ``obs``, ``reward``
+  and ``done``.
   """
   spec = task_spec(task)
   with _without_warp_absent_lines():
     if spec.source == "tapjax":
-      env = ports.load(spec.playground_name, config_overrides={"impl": "jax"})
+      env = ports.load(spec.playground_name)
     else:
       from mujoco_playground import dm_control_suite
 
@@ -135,9 +153,13 @@ def load_playground(task: str) -> Any:
   if jax.process_count() > 1:
     # MJX's put_model places the model on jax.devices()[0], which in a multi-process job is
     # process 0's: put it again on this process's own (Playground keeps it in _mjx_model).
-    from mujoco import mjx
+    device = jax.local_devices()[0]
+    if spec.source == "tapjax":
+      env.place(device)
+    else:
+      from mujoco import mjx
 
-    env._mjx_model = mjx.put_model(env.mj_model, impl="jax", device=jax.local_devices()[0])
+      env._mjx_model = mjx.put_model(env.mj_model, impl="jax", device=device)
   return env
 
 
@@ -158,7 +180,7 @@ class Transition(NamedTuple):
 class EnvState:
   """One environment's state. Arrays only."""
 
-  pipeline: Any  # Playground mjx_env.State
+  pipeline: Any  # the task's own state (brax State for tapjax's ports, Playground's State)
   t: chex.Array  # [] int32, steps taken in the current episode
   episode_return: chex.Array  # [] float32, return of the current episode so far
   key: chex.Array  # [2] uint32, draws the next fresh initial state
@@ -182,9 +204,9 @@ class Env(NamedTuple):
 
 
 def make_env(task: str, episode_length: int = 1000) -> Env:
-  """Wraps a Playground task: fresh random resets, truncation at ``episode_length``, NaN faults."""
+  """Wraps a task: fresh random resets, truncation at ``episode_length``, NaN faults."""
   spec = task_spec(task)
-  inner = load_playground(task)
+  inner = load_task(task)
 
   def reset(key: chex.Array) -> EnvState:
     key, k_reset = jax.random.split(key)

@@ -206,9 +206,9 @@ def write_video(task: str, trajectory: list, video: Video) -> tuple[int, float]:
   H.264 at the control rate (1 / ctrl_dt frames per second); returns (frames, fps)."""
   import imageio_ffmpeg
 
-  from tapjax.envs import load_playground
+  from tapjax.envs import load_task
 
-  env = load_playground(task)
+  env = load_task(task)
   frames = env.render(trajectory, height=video.height, width=video.width, camera=video.camera)
   fps = 1.0 / env.dt
   writer = imageio_ffmpeg.write_frames(
@@ -270,9 +270,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
   if args.video is None and (args.camera, args.width, args.height) != (None, None, None):
     raise TapjaxError("--camera, --width and --height are only with --video FILE.mp4")
   if args.video is not None:
-    from tapjax.envs import load_playground
+    from tapjax.envs import load_task
 
-    video = check_video(args, load_playground(config.task).mj_model)
+    video = check_video(args, load_task(config.task).mj_model)
   policy = load_policy(run_dir, config, step)
   seed = config.seed + args.seed
   returns = evaluate_returns(config, policy.actor_params, episodes)[args.seed]

@@ -41,7 +41,6 @@ UNAVAILABLE: dict[str, str] = {
   "dog_trot": _NO_COLLISION.format("ellipsoid"),
   "dog_run": _NO_COLLISION.format("ellipsoid"),
   "dog_fetch": _NO_COLLISION.format("cylinder"),
-  "fish_upright": _NO_COLLISION.format("ellipsoid"),
 }
 """Tasks of the paper's environments that MJX cannot simulate, with what MJX said when given
 DeepMind's model (measured: experiments/playground_vs_dmc/unavailable.py)."""
@@ -53,8 +52,9 @@ paper budgets take hours to days here, so a run must survive being stopped."""
 
 
 def environment(task: str) -> str:
-  """The DMC environment of a task: ``humanoid_walk`` -> ``humanoid``."""
-  return task.split("_")[0]
+  """The DMC environment of a task: ``humanoid_walk`` and ``playground/humanoid_walk`` ->
+  ``humanoid``."""
+  return task.rsplit("/", 1)[-1].split("_")[0]
 
 
 def paper_budget(task: str) -> Budget | None:
@@ -87,8 +87,11 @@ def apply(preset: str, config, given: set[str]):
 def bench_files(task: str) -> list[Path]:
   """Where a benchmark of ``task`` may be: the newest ``make bench`` output, then the
   committed one."""
+  from tapjax.envs import file_safe
+
   committed = Path(__file__).parents[1] / "benchmarks"  # in a source checkout
-  return [Path("runs/bench") / f"{task}.json", committed / f"{task}.json"]
+  name = f"{file_safe(task)}.json"
+  return [Path("runs/bench") / name, committed / name]
 
 
 def predicted_wall(config) -> str:

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from tapjax import plotting, stats
+from tapjax.envs import file_safe
 from tapjax.errors import TapjaxError
 
 # Config fields that fix a seed's initial networks, random start-up actions and evaluation
@@ -106,7 +107,9 @@ def _run_dirs(path: Path) -> list[Path]:
 def _config(d: Path) -> dict[str, Any]:
   if not (d / "config.json").exists():
     raise TapjaxError(f"{d} has an evals.csv but no config.json: not a tapjax run directory")
-  return json.loads((d / "config.json").read_text())
+  from tapjax.config import read_saved
+
+  return read_saved(json.loads((d / "config.json").read_text()))
 
 
 def _load_variant(d: Path) -> Variant:
@@ -447,7 +450,7 @@ def report(
   lines = markdown(command, tasks, tables, threshold, baseline, reps)
   lines += across_tasks(tasks, tables, reps, out)
   for task, vs in tasks.items():
-    name = "learning_curves.png" if len(tasks) == 1 else f"learning_curves_{task}.png"
+    name = "learning_curves.png" if len(tasks) == 1 else f"learning_curves_{file_safe(task)}.png"
     plotting.learning_curve(
       {v.label: v.rows for v in vs},
       out / name,

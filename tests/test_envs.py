@@ -1,7 +1,10 @@
-"""Every task traces with its recorded sizes and impl="jax", one per model runs under jit;
-truncation keeps the true s'."""
+"""Every task traces with its recorded sizes and impl="jax", one Playground port per model runs
+under jit (tapjax's own ports are compiled and checked against dm_control in
+tests/test_port_<environment>.py); truncation keeps the true s'; a saved run keeps its suite."""
 
+import json
 import os
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -9,26 +12,31 @@ import numpy as np
 import pytest
 
 from tapjax import replay
-from tapjax.envs import TASKS, load_playground, make_env, task_spec
+from tapjax.config import TrainConfig, read_saved
+from tapjax.envs import PLAYGROUND_PREFIX, TASKS, file_safe, load_task, make_env, task_spec
+from tapjax.presets import environment
 
-# One task per MuJoCo model is compiled and run; the other tasks of a domain share its physics
-# and differ in reward/initial-state code, which tracing (eval_shape) checks without an XLA
-# compile. Compiling all 25 took most of the suite's time; TAPJAX_ALL_TASKS=1 compiles and
+# One Playground port per MuJoCo model is compiled and run; the other tasks of a domain share its
+# physics and differ in reward/initial-state code, which tracing (eval_shape) checks without an
+# XLA compile. Compiling all 25 took most of the suite's time; TAPJAX_ALL_TASKS=1 compiles and
 # steps every task.
 ONE_PER_MODEL = {
-  "acrobot_swingup",
-  "ball_in_cup",
-  "cartpole_balance",
-  "cheetah_run",
-  "finger_turn_hard",
-  "fish_swim",
-  "hopper_hop",
-  "humanoid_walk",
-  "pendulum_swingup",
-  "point_mass",
-  "reacher_hard",
-  "swimmer_swimmer6",
-  "walker_walk",
+  PLAYGROUND_PREFIX + name
+  for name in (
+    "acrobot_swingup",
+    "ball_in_cup",
+    "cartpole_balance",
+    "cheetah_run",
+    "finger_turn_hard",
+    "fish_swim",
+    "hopper_hop",
+    "humanoid_walk",
+    "pendulum_swingup",
+    "point_mass",
+    "reacher_hard",
+    "swimmer_swimmer6",
+    "walker_walk",
+  )
 }
 RUN_UNDER_JIT = set(TASKS) if os.environ.get("TAPJAX_ALL_TASKS") == "1" else ONE_PER_MODEL
 
@@ -45,7 +53,7 @@ def _reset_and_step(env):
 @pytest.mark.parametrize("task", sorted(TASKS))
 def test_task_traces_with_its_recorded_sizes(task):
   env = make_env(task, episode_length=1000)
-  inner = load_playground(task)
+  inner = load_task(task)
   assert inner.mjx_model.impl.value == "jax"
   assert (inner.observation_size, inner.action_size) == (env.obs_dim, env.action_dim)
   state, (nxt, transition, info) = jax.eval_shape(_reset_and_step(env), jax.random.PRNGKey(0))
@@ -55,10 +63,32 @@ def test_task_traces_with_its_recorded_sizes(task):
 
 
 def test_every_domain_is_compiled():
-  # tapjax's own ports are compiled, run and checked against dm_control in tests/test_ports.py.
-  domains = {task.split("_")[0] for task, spec in TASKS.items() if spec.source == "playground"}
-  assert {task.split("_")[0] for task in ONE_PER_MODEL} == domains
+  domains = {environment(task) for task, spec in TASKS.items() if spec.source == "playground"}
+  assert {environment(task) for task in ONE_PER_MODEL} == domains
   assert ONE_PER_MODEL <= set(TASKS)
+
+
+def test_suites_are_spelled_apart():
+  """A bare name is tapjax's own port, ``playground/<task>`` Playground's, and every tapjax
+  port has a compiled check against dm_control (tests/test_port_<environment>.py)."""
+  for name, spec in TASKS.items():
+    assert (spec.source == "playground") == name.startswith(PLAYGROUND_PREFIX), name
+  tests = Path(__file__).parent
+  for name, spec in TASKS.items():
+    if spec.source == "tapjax":
+      assert (tests / f"test_port_{environment(name)}.py").exists(), name
+  assert file_safe("playground/walker_walk") == "playground-walker_walk"
+
+
+def test_saved_runs_keep_their_suite():
+  """A config.json saved before the faithful suite (no ``format`` key) meant Playground's port
+  by a bare name; one saved now means tapjax's own; a task Playground lacks keeps its name."""
+  saved = json.loads(TrainConfig(task="humanoid_walk").to_json())
+  assert saved["format"] == 2 and TrainConfig.from_dict(saved).task == "humanoid_walk"
+  legacy = {k: v for k, v in saved.items() if k != "format"}
+  assert TrainConfig.from_dict(legacy).task == "playground/humanoid_walk"
+  assert read_saved(legacy | {"task": "quadruped_walk"})["task"] == "quadruped_walk"
+  assert read_saved(saved | {"task": "playground/walker_run"})["task"] == "playground/walker_run"
 
 
 @pytest.mark.parametrize("task", sorted(RUN_UNDER_JIT))
@@ -73,7 +103,7 @@ def test_task_resets_and_steps_under_jit(task):
 
 
 def test_unknown_task_lists_valid_ones():
-  with pytest.raises(ValueError, match=r"unknown task 'cartpole'; valid tasks: acrobot_swingup"):
+  with pytest.raises(ValueError, match=r"unknown task 'cartpole'; valid tasks: cartpole_balance"):
     task_spec("cartpole")
 
 
@@ -108,7 +138,7 @@ def test_truncation_carries_true_last_observation_and_resets_fresh(short_env):
 
 
 def inner_step_obs(env, state, action):
-  return jax.jit(load_playground("cartpole_balance").step)(state.pipeline, action).obs
+  return jax.jit(load_task("cartpole_balance").step)(state.pipeline, action).obs
 
 
 def test_nan_physics_is_reset_counted_and_never_stored(short_env):

@@ -50,8 +50,8 @@ def test_predicted_wall_uses_the_closest_benchmark_row(tmp_path, monkeypatch):
   # 10 seeds x 1e6 steps at 250 seed-steps/s = 40000 s = 11.1 h
   assert line.startswith("expected wall time about 11.1 h for 10 seed(s) x 1e+06 steps")
   assert "td3 base float32, 10 seeds: 250 seed-steps/s" in line
-  other = presets.predicted_wall(TrainConfig(task="cheetah_run", seeds=1, steps=1000))
-  assert other.startswith("no benchmark of cheetah_run on record")
+  other = presets.predicted_wall(TrainConfig(task="playground/cheetah_run", seeds=1, steps=1000))
+  assert other.startswith("no benchmark of playground/cheetah_run on record")
 
 
 BAD = [
@@ -74,25 +74,15 @@ def test_tasks_marks_paper_budgets_ports_and_unavailable_tasks(capsys):
   main(["tasks"])
   lines = capsys.readouterr().out.splitlines()
   row = {line.split()[0]: line for line in lines if line and not line.startswith(" ")}
-  assert row["humanoid_walk"].split()[1:] == [
-    "67",
-    "21",
-    "5e6",
-    "/",
-    "5e4",
-    "Playground",
+  ours = ["tapjax,", "dm_control's", "model", "and", "task"]
+  assert row["humanoid_walk"].split()[1:] == ["67", "21", "5e6", "/", "5e4", *ours]
+  assert row["quadruped_walk"].split()[1:] == ["78", "12", "2e6", "/", "2e4", *ours]
+  theirs = ["MuJoCo", "Playground's"]
+  assert row["playground/humanoid_walk"].split()[1:] == [
+    *["67", "21", "5e6", "/", "5e4"],
+    *theirs,
     "HumanoidWalk",
   ]
-  assert row["cheetah_run"].split()[1:] == ["17", "6", "Playground", "CheetahRun"]
-  assert row["quadruped_walk"].split()[1:] == [
-    "78",
-    "12",
-    "2e6",
-    "/",
-    "2e4",
-    "tapjax",
-    "(own",
-    "port)",
-  ]
+  assert row["playground/cheetah_run"].split()[1:] == ["17", "6", *theirs, "CheetahRun"]
   for task, reason in presets.UNAVAILABLE.items():
-    assert row[task] == f"{task:<26}{reason}"
+    assert row[task] == f"{task:<36}{reason}"

@@ -109,8 +109,9 @@ def test_bad_priors_are_clear_errors_before_any_compile(prior_run, tmp_path):
   out, _ = prior_run
   cases = [
     (
-      tiny(shaping="tap-cross", task="pendulum_swingup", prior=str(out)),
-      "was trained on cartpole_balance (obs 5, action 1) but pendulum_swingup has obs 3, action 1",
+      tiny(shaping="tap-cross", task="playground/pendulum_swingup", prior=str(out)),
+      "was trained on cartpole_balance (obs 5, action 1) but playground/pendulum_swingup has obs "
+      "3, action 1",
     ),
     (tiny(shaping="tap-same", task="cartpole_swingup", prior=str(out)), "use --shaping tap-cross"),
     (tiny(shaping="tap-cross", prior=str(out)), "use --shaping tap-same"),

@@ -436,7 +436,7 @@ def eq_or(a, b, fmt=str) -> str:
 def compare_task(task: str) -> dict[str, str]:
   domain, dm_task = task.split("_", 1)
   t0 = time.perf_counter()
-  env = envs.load_playground(task)
+  env = envs.load_task(envs.PLAYGROUND_PREFIX + task)
   dm_env = suite.load(domain, dm_task, task_kwargs={"random": 0})
   dm_env.reset()  # tasks may change the model here (e.g. finger_spin's hinge damping)
   phys = dm_env.physics
@@ -489,9 +489,8 @@ def compare_task(task: str) -> dict[str, str]:
   row["dqpos_C_pg_model"] = f"{np.abs(q_c - s['post_step']['qpos']).max():.1e}"
   row["dm r>0"] = f"{int(np.sum(s['reward'] > 0))}/{len(s['reward'])}"
 
-  print(
-    f"== {task}  (dm_control {domain}/{dm_task}, Playground {envs.task_spec(task).playground_name})"
-  )
+  pg_name = envs.task_spec(envs.PLAYGROUND_PREFIX + task).playground_name
+  print(f"== {task}  (dm_control {domain}/{dm_task}, Playground {pg_name})")
   for k, v in row.items():
     if k != "task":
       print(f"  {k:16s} {v}")
@@ -519,7 +518,12 @@ def compare_task(task: str) -> dict[str, str]:
 def tasks() -> list[str]:
   """The paper's environments' tasks in both; quadruped is left out (being ported to tapjax)."""
   dm = {f"{d}_{t}" for d, t in suite.ALL_TASKS}
-  both = [t for t in envs.TASKS if t.split("_", 1)[0] in DOMAINS and t in dm]
+  pg = [
+    t.removeprefix(envs.PLAYGROUND_PREFIX)
+    for t, s in envs.TASKS.items()
+    if s.source == "playground"
+  ]
+  both = [t for t in pg if t.split("_", 1)[0] in DOMAINS and t in dm]
   both = [t for t in both if not t.startswith("quadruped_")]
   return sorted(both)
 

@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 from dm_control import suite  # noqa: E402
 from dm_control.suite import quadruped as dm_quadruped  # noqa: E402
 
-from tapjax.envs import load_playground  # noqa: E402
+from tapjax.envs import load_task  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parents[2] / "tests"))
 from test_ports import RESYNC_TOL, split_parts  # noqa: E402
@@ -43,7 +43,7 @@ SEED = 0
 
 
 def main() -> None:
-  walk, run = load_playground("quadruped_walk"), load_playground("quadruped_run")
+  walk, run = load_task("quadruped_walk"), load_task("quadruped_run")
   run_task = dm_quadruped.Move(desired_speed=dm_quadruped._RUN_SPEED)
   low, high = walk.mj_model.actuator_ctrlrange.T
 

@@ -1,13 +1,14 @@
-"""tapjax's own MJX ports of DeepMind Control Suite tasks that MuJoCo Playground does not ship.
+"""tapjax's own MJX Control Suite: DeepMind Control Suite tasks rebuilt from dm_control's models
+and task code, one module per dm_control environment, each checked against dm_control itself.
 
-Each port is a Playground ``mjx_env.MjxEnv`` subclass (``reset``, ``step``, ``mj_model``,
-``mjx_model``, ``render``...), so the trainer, evaluation and video rendering use it like any
-Playground task; ``tapjax.envs`` joins these names to its task registry (``TaskSpec.source ==
-"tapjax"``). A port is checked against DeepMind's own dm_control (native MuJoCo) in
-tests/test_ports.py.
+The paper's task names (``humanoid_walk``, ...) mean these tasks; MuJoCo Playground's ports stay
+available as ``playground/<task>`` (``tapjax.envs``). Each task is a ``base.DmControlEnv``, a
+brax ``envs.Env`` on MJX (``reset``, ``step``, ``mj_model``, ``mjx_model``, ``render``...), so
+the trainer, evaluation and video rendering use it as they use a Playground task. The checks
+against dm_control (native MuJoCo) are in tests/test_port_<environment>.py.
 
-Adding a port is its module here plus one line in ``PORTS``. This module imports neither
-MuJoCo nor JAX, so listing tasks stays cheap; ``load`` imports the port's module.
+Adding a task is its module here plus one line in ``PORTS``. This module imports neither
+MuJoCo nor JAX, so listing tasks stays cheap; ``load`` imports the task's module.
 """
 
 from __future__ import annotations
@@ -17,10 +18,10 @@ from typing import Any, NamedTuple
 
 
 class PortSpec(NamedTuple):
-  """Where a port lives and its sizes (recorded, checked against the env by tests)."""
+  """Where a task lives and its sizes (recorded, checked against the env by tests)."""
 
-  module: str  # tapjax.ports.<module>
-  factory: str  # a function of that module: (config_overrides=None) -> MjxEnv
+  module: str  # tapjax.ports.<module>, named after the dm_control environment
+  factory: str  # a function of that module: () -> base.DmControlEnv
   obs_dim: int
   action_dim: int
 
@@ -31,8 +32,8 @@ PORTS: dict[str, PortSpec] = {
 }
 
 
-def load(name: str, config_overrides: dict[str, Any] | None = None) -> Any:
-  """Builds the port registered as ``name`` (a ``KeyError`` for an unknown name)."""
+def load(name: str) -> Any:
+  """Builds the task registered as ``name`` (a ``KeyError`` for an unknown name)."""
   spec = PORTS[name]
   module = importlib.import_module(f"{__name__}.{spec.module}")
-  return getattr(module, spec.factory)(config_overrides=config_overrides)
+  return getattr(module, spec.factory)()

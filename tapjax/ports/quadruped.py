@@ -20,10 +20,10 @@ experiments/quadruped_port/vendor_xml.py). What matches dm_control, and how:
   the last substep's mj_step2, i.e. of the state before its integration. ``mjx.step`` is
   forward-then-integrate: its acceleration sensors are already dm_control's, its position and
   velocity quantities are one substep stale. So after the substeps this port recomputes
-  kinematics, com, com velocities and the position/velocity sensors (``_sync_pos_vel``), and
+  kinematics, com, com velocities and the position/velocity sensors (``base.sync_pos_vel``), and
   keeps the acceleration sensors as they are.
 - Reward: upright tolerance times move-speed tolerance (walk 0.5 m/s, run 5 m/s) with
-  Playground's ``reward.tolerance``, which is dm_control's ``rewards.tolerance`` in JAX.
+  ``tapjax.ports.rewards.tolerance``, dm_control's ``rewards.tolerance`` in JAX.
 - Initial state: a uniformly random orientation (a normalised 4-D Gaussian, as dm_control
   draws it), hinges at the reference pose (qpos0), zero velocity and activation, at the lowest
   height on dm_control's 1 cm grid at which nothing touches (``_find_non_contacting_height``
@@ -34,80 +34,32 @@ experiments/quadruped_port/vendor_xml.py). What matches dm_control, and how:
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from ml_collections import config_dict
+from brax.envs.base import State
 from mujoco import mjx
-from mujoco_playground._src import mjx_env, reward
 
-XML_DIR = Path(__file__).parent / "xmls"
+from tapjax.ports.base import XML_DIR, DmControlEnv, quat_to_mat, sensor_columns, sync_pos_vel
+from tapjax.ports.rewards import tolerance
 
 WALK_SPEED = 0.5  # m/s above which the move reward is 1 (dm_control's _WALK_SPEED)
 RUN_SPEED = 5.0  # dm_control's _RUN_SPEED
 HEIGHT_GRID = 0.01  # dm_control's search step for a non-contacting height, m
+CONTROL_TIMESTEP = 0.02  # dm_control's _CONTROL_TIMESTEP, s
 
 _T = mujoco.mjtSensor
 
 
-def default_config() -> config_dict.ConfigDict:
-  return config_dict.create(
-    ctrl_dt=0.02,  # dm_control's _CONTROL_TIMESTEP
-    sim_dt=0.005,  # the model's timestep
-    episode_length=1000,  # dm_control's 20 s time limit
-    action_repeat=1,
-    vision=False,
-    impl="jax",
-  )
-
-
-def _quat_to_mat(quat: jax.Array) -> jax.Array:
-  """Rotation matrix [3, 3] of a (w, x, y, z) quaternion, normalised first (as MuJoCo does)."""
-  w, x, y, z = quat / jnp.linalg.norm(quat)
-  return jnp.array(
-    [
-      [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ]
-  )
-
-
-def _sync_pos_vel(m: mjx.Model, d: mjx.Data) -> mjx.Data:
-  """Recomputes what dm_control's trailing mj_step1 leaves current and ``mjx.step`` leaves stale.
-
-  Kinematics (xpos, xmat, site frames), com quantities, body velocities and the position and
-  velocity sensors (subtreecom, velocimeter, gyro) at the post-step qpos/qvel. Contacts,
-  constraints and acceleration sensors are not recomputed: dm_control's observation reads
-  the acceleration sensors of the last mj_step2, which is what ``mjx.step`` left there.
-  """
-  d = mjx.kinematics(m, d)
-  d = mjx.com_pos(m, d)
-  d = mjx.com_vel(m, d)
-  d = mjx.sensor_pos(m, d)
-  return mjx.sensor_vel(m, d)
-
-
-class Quadruped(mjx_env.MjxEnv):
+class Quadruped(DmControlEnv):
   """dm_control's quadruped ``Move`` task (walk or run) in MJX."""
 
-  def __init__(
-    self,
-    desired_speed: float,
-    xml_path: Path,
-    config: config_dict.ConfigDict | None = None,
-    config_overrides: dict[str, Any] | None = None,
-  ):
-    super().__init__(config or default_config(), config_overrides)
+  def __init__(self, desired_speed: float, xml_name: str):
+    super().__init__(XML_DIR / xml_name, CONTROL_TIMESTEP)
     self._desired_speed = desired_speed
-    self._xml_path = xml_path.as_posix()
-    self._mj_model = mujoco.MjModel.from_xml_path(self._xml_path)
-    self._mj_model.opt.timestep = self.sim_dt
-    self._mjx_model = mjx.put_model(self._mj_model, impl=self._config.impl)
     self._post_init()
 
   def _post_init(self) -> None:
@@ -116,17 +68,10 @@ class Quadruped(mjx_env.MjxEnv):
     hinges = np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE)
     self._hinge_qpos = m.jnt_qposadr[hinges]  # [16]
     self._hinge_qvel = m.jnt_dofadr[hinges]  # [16]
-    self._ctrl_low, self._ctrl_high = m.actuator_ctrlrange.T.astype(np.float32)  # [12] each
-    self._velocimeter = self._sensor_columns(_T.mjSENS_VELOCIMETER)  # [3]
-    # dm_control selects sensors by type with np.isin, so they come in model order.
-    self._imu = self._sensor_columns(_T.mjSENS_GYRO, _T.mjSENS_ACCELEROMETER)  # [6]
-    self._force_torque = self._sensor_columns(_T.mjSENS_FORCE, _T.mjSENS_TORQUE)  # [24]
+    self._velocimeter = sensor_columns(m, _T.mjSENS_VELOCIMETER)  # [3]
+    self._imu = sensor_columns(m, _T.mjSENS_GYRO, _T.mjSENS_ACCELEROMETER)  # [6]
+    self._force_torque = sensor_columns(m, _T.mjSENS_FORCE, _T.mjSENS_TORQUE)  # [24]
     self._init_height_geometry()
-
-  def _sensor_columns(self, *types: mujoco.mjtSensor) -> np.ndarray:
-    m = self._mj_model
-    ids = np.flatnonzero(np.isin(m.sensor_type, [int(t) for t in types]))
-    return np.concatenate([m.sensor_adr[i] + np.arange(m.sensor_dim[i]) for i in ids])
 
   def _init_height_geometry(self) -> None:
     """Each floor-colliding geom's frame in the root body's frame at the reference pose."""
@@ -171,7 +116,7 @@ class Quadruped(mjx_env.MjxEnv):
     none (tests/test_ports.py checks ncon == 0 at this height, against dm_control's search).
     Returns z [] float32.
     """
-    rot = _quat_to_mat(quat)
+    rot = quat_to_mat(quat)
     centre_z = self._geom_pos @ rot[2]  # [G] world z of each geom centre, root at z = 0
     axes_z = jnp.einsum("j,gjk->gk", rot[2], self._geom_mat)  # [G, 3] z of each geom axis
     r, h = self._geom_size[:, 0], self._geom_size[:, 1]
@@ -190,15 +135,15 @@ class Quadruped(mjx_env.MjxEnv):
     steps = jnp.maximum(jnp.floor(need / HEIGHT_GRID) + 1, 0)
     return steps * HEIGHT_GRID
 
-  def reset(self, rng: jax.Array) -> mjx_env.State:
+  def reset(self, rng: jax.Array) -> State:
     quat = jax.random.normal(rng, (4,))
     return self.reset_to_orientation(quat / jnp.linalg.norm(quat))
 
-  def reset_to_orientation(self, quat: jax.Array) -> mjx_env.State:
+  def reset_to_orientation(self, quat: jax.Array) -> State:
     """The initial state dm_control's ``Move.initialize_episode`` builds for ``quat`` [4]."""
     qpos = jnp.asarray(self._mj_model.qpos0, jnp.float32)
     qpos = qpos.at[2].set(self.nonpenetrating_height(quat)).at[3:7].set(quat)
-    data = mjx_env.make_data(self._mj_model, qpos=qpos, impl=self.mjx_model.impl.value)
+    data = self.make_data(qpos)
     # dm_control ends its reset with mj_forward, actuation disabled (Physics.after_reset). Here
     # that state is at rest, in the air (nothing within the margin of anything), with no
     # constraint violated (hinges at 0 inside their limits, tendon couplings at length 0):
@@ -208,20 +153,18 @@ class Quadruped(mjx_env.MjxEnv):
     # pass and the constraint solve saves their compilation and run in every env step
     # (tapjax draws a fresh reset each step). tests/test_ports.py checks the observation
     # against dm_control's.
-    data = _sync_pos_vel(self.mjx_model, data)
+    data = sync_pos_vel(self.mjx_model, data)
     data = data.replace(qacc=data.qacc.at[:3].set(self.mjx_model.opt.gravity))
     up, move = self.reward_terms(data)
     metrics = {"reward/upright": up, "reward/move": move}
-    return mjx_env.State(data, self._get_obs(data), jnp.zeros(()), jnp.zeros(()), metrics, {})
+    return State(data, self._get_obs(data), jnp.zeros(()), jnp.zeros(()), metrics, {})
 
-  def step(self, state: mjx_env.State, action: jax.Array) -> mjx_env.State:
-    ctrl = self._ctrl_low + (action + 1) * 0.5 * (self._ctrl_high - self._ctrl_low)
-    data = mjx_env.step(self.mjx_model, state.data, ctrl, self.n_substeps)
-    data = _sync_pos_vel(self.mjx_model, data)
+  def step(self, state: State, action: jax.Array) -> State:
+    data = self.physics_step(state.pipeline_state, self.ctrl_from_action(action))
     up, move = self.reward_terms(data)
     metrics = {"reward/upright": up, "reward/move": move}
     obs = self._get_obs(data)
-    return mjx_env.State(data, obs, up * move, jnp.zeros(()), metrics, state.info)
+    return State(data, obs, up * move, jnp.zeros(()), metrics, state.info)
 
   def _get_obs(self, data: mjx.Data) -> jax.Array:
     return jnp.concatenate(
@@ -240,14 +183,14 @@ class Quadruped(mjx_env.MjxEnv):
     """dm_control's ``_upright_reward`` (deviation 0) and ``Move``'s move reward, whose
     product is the reward, from ``data.xmat`` and ``data.sensordata`` (of mjx.Data or host
     arrays)."""
-    upright = reward.tolerance(
+    upright = tolerance(
       data.xmat[self._torso_id, 2, 2],
       bounds=(1.0, float("inf")),
       sigmoid="linear",
       margin=2.0,
       value_at_margin=0,
     )
-    move = reward.tolerance(
+    move = tolerance(
       data.sensordata[self._velocimeter[0]],
       bounds=(self._desired_speed, float("inf")),
       margin=self._desired_speed,
@@ -256,28 +199,12 @@ class Quadruped(mjx_env.MjxEnv):
     )
     return upright, move
 
-  @property
-  def xml_path(self) -> str:
-    return self._xml_path
 
-  @property
-  def action_size(self) -> int:
-    return self._mjx_model.nu
-
-  @property
-  def mj_model(self) -> mujoco.MjModel:
-    return self._mj_model
-
-  @property
-  def mjx_model(self) -> mjx.Model:
-    return self._mjx_model
-
-
-def walk(config_overrides: dict[str, Any] | None = None) -> Quadruped:
+def walk() -> Quadruped:
   """``quadruped_walk``: dm_control's ``quadruped.walk()`` (floor 10 m, 0.5 m/s)."""
-  return Quadruped(WALK_SPEED, XML_DIR / "quadruped_walk.xml", config_overrides=config_overrides)
+  return Quadruped(WALK_SPEED, "quadruped_walk.xml")
 
 
-def run(config_overrides: dict[str, Any] | None = None) -> Quadruped:
+def run() -> Quadruped:
   """``quadruped_run``: dm_control's ``quadruped.run()`` (floor 100 m, 5 m/s)."""
-  return Quadruped(RUN_SPEED, XML_DIR / "quadruped_run.xml", config_overrides=config_overrides)
+  return Quadruped(RUN_SPEED, "quadruped_run.xml")
