@@ -15,7 +15,7 @@ NOTEBOOK_ARGS ?=
 # pytest-xdist workers: XLA compiles on one core, and compiles dominate the suite.
 TEST_WORKERS ?= 2
 
-.PHONY: venv train test bench notebook notebooks lint format clean
+.PHONY: venv train test bench notebook notebooks lint format clean clean-runs
 
 venv: $(STAMP)
 
@@ -51,5 +51,10 @@ format: $(STAMP)
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
 
+# Build and cache artifacts only: runs/ (every run made without --out, the newest bench) stays.
 clean:
-	rm -rf $(VENV) .jax_cache runs
+	rm -rf $(VENV) .jax_cache .pytest_cache .ruff_cache *.egg-info
+
+# Deletes every run under runs/ (not the committed experiments/), listing what it removes.
+clean-runs:
+	@if [ -d runs ]; then find runs -mindepth 1 -maxdepth 1 -print; rm -rf runs; else echo "no runs/"; fi
