@@ -1,5 +1,5 @@
-"""Regenerates every experiment's results table with ``tapjax report`` and writes
-experiments/RESULTS.md, one table of every result.
+"""Regenerates every experiment's results table with ``tapjax report``, then
+experiments/RESULTS.md from the claims ledger (experiments/claims/claims.toml).
 
     PYTHONPATH=. .venv/bin/python experiments/results.py                  # every experiment
     PYTHONPATH=. .venv/bin/python experiments/results.py cartpole_cross   # one (RESULTS.md too)
@@ -7,8 +7,11 @@ experiments/RESULTS.md, one table of every result.
 Each entry below is the ``tapjax report`` command of that experiment's README (the runs it
 compares, some read in place from another experiment, and its threshold); its outputs
 (results.md, results.json, learning_curves.png) go to the experiment's folder, replacing the
-ones there: they are derived from the committed CSVs, which nothing here changes. Experiments
-with a question of their own (bf16_learning, sweep_demo) keep their own report scripts.
+ones there: they are derived from the committed CSVs, which nothing here changes. Their
+p-values are uncorrected (``--no-holm``): which tests are corrected together, and the verdicts,
+are the ledger's (``tapjax report --ledger``: one Holm family over every test it registers).
+Experiments with a question of their own (bf16_learning, sweep_demo) keep their own report
+scripts.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from tapjax.claims import ledger_report
 from tapjax.config import read_saved
 from tapjax.report import report
 
@@ -52,24 +56,18 @@ EXPERIMENTS: dict[str, tuple[list[str], float]] = {
   ),
   "finger_spin": (["experiments/finger_spin"], 500),
 }
-OTHER = {
-  "bf16_learning": "float32 vs bf16 matmuls, same seeds: `experiments/bf16_learning/report.py`",
-  "sweep_demo": "a --sweep run against separate runs: `experiments/sweep_demo/report.py`",
-  "quadruped_port": "the quadruped port's 10-seed TAP-Self smoke run (no Base run)",
-  "fig4_tsne": "the paper's Fig. 4: t-SNE of Base and TAP-Self replay samples",
-  "potentials_finger": "short finger_spin runs behind the potentials notebook",
-  "make_train": "the `make train` default, timed",
-}
+LEDGER = "experiments/claims/claims.toml"
 
 
 def command(name: str) -> str:
   runs, threshold = EXPERIMENTS[name]
   flags = ["--out", f"experiments/{name}", "--threshold", f"{threshold:g}", "--overwrite"]
-  return shlex.join([".venv/bin/tapjax", "report", *runs, *flags])
+  return shlex.join([".venv/bin/tapjax", "report", *runs, *flags, "--no-holm"])
 
 
 def regenerate(name: str, out: Path | None = None) -> dict:
-  """Writes the experiment's report into its folder (or ``out``)."""
+  """Writes the experiment's report into its folder (or ``out``). Its p-values are left
+  uncorrected: the claims ledger corrects every test it registers together."""
   runs, threshold = EXPERIMENTS[name]
   return report(
     [ROOT / r for r in runs],
@@ -77,70 +75,22 @@ def regenerate(name: str, out: Path | None = None) -> dict:
     threshold,
     overwrite=True,
     command=command(name),
+    holm=False,
   )
 
 
-def _ci(e: dict, key: str) -> str:
-  return f"{e[key]:.0f} [{e[key + '_lo']:.0f}, {e[key + '_hi']:.0f}]"
+def ledger_command(out: str = "experiments/RESULTS.md") -> str:
+  return shlex.join([".venv/bin/tapjax", "report", "--ledger", LEDGER, "--out", out, "--overwrite"])
 
 
-def verdict(tests: list[dict]) -> str:
-  """Better / worse than the baseline where a Holm-corrected test says so at 5%, per metric."""
-  if all(t["min_p"] > 0.05 for t in tests):
-    return f"too few seeds for any test to reach 5% ({tests[0]['seeds']})"
-  said = []
-  for t in tests:
-    if t["holm_p"] < 0.05:
-      better = (t["diff"] < 0) if t["metric"] == "steps" else (t["diff"] > 0)
-      said.append(f"{'better' if better else 'worse'} {t['metric']}")
-  return ", ".join(said) or "no difference detected"
-
-
-def results_md(results: dict[str, dict]) -> str:
-  lines = [
-    "# Every result",
-    "",
-    "Regenerate (rewrites each experiment's results.md, results.json and learning_curves.png "
-    "from its committed CSVs, then this file): "
-    "`PYTHONPATH=. .venv/bin/python experiments/results.py`",
-    "",
-    "Per experiment and variant, over the evaluation steps all its variants share (*range*; "
-    "the budget as a fraction of the paper's, Appendix B): the final evaluation return and "
-    "the AUC (trapezoid mean return over the range), mean and IQM with 95% stratified-"
-    "bootstrap CIs over seeds; against Base: P(improvement) of the final return [95% CI] and "
-    "the verdict, where a two-sided test (Wilcoxon signed-rank on paired seeds, Mann-Whitney "
-    "U otherwise) on the final return, the AUC or the steps to the threshold is significant "
-    "at 5% after Holm's correction over that experiment's tests. Each experiment's own "
-    "`results.md` has every step, the steps to the threshold and each test.",
-    "",
-    "| experiment | task, algo | range | variant | seeds | final mean | final IQM | AUC IQM | "
-    "P(impr.) final | against Base |",
-    "|---|---|---|---|---:|---:|---:|---:|---:|---|",
-  ]
-  for name, result in results.items():
-    for task, t in result["tasks"].items():
-      for variant, row in t["variants"].items():
-        tests = [x for x in t["tests"] if x["variant"] == variant]
-        imp = next((x["improvement"] for x in tests if x["metric"] == "final"), None)
-        lines.append(
-          f"| [{name}]({name}/README.md) | {task}, {t['algo']} | {t['budget']} | {variant} | "
-          f"{row['seeds']} | {_ci(row['final'], 'mean')} | {_ci(row['final'], 'iqm')} | "
-          f"{_ci(row['auc'], 'iqm')} | "
-          + (f"{imp['p']:.2f} [{imp['lo']:.2f}, {imp['hi']:.2f}]" if imp else "")
-          + f" | {verdict(tests) if tests else '(baseline)' if variant == 'base' else ''} |"
-        )
-  lines += ["", "## Where a shaping method beat Base, and where it did not", ""]
-  for name, result in results.items():
-    for task, t in result["tasks"].items():
-      for variant in t["variants"]:
-        tests = [x for x in t["tests"] if x["variant"] == variant]
-        if tests:
-          lines.append(
-            f"- {name} ({task}, {t['algo']}, {t['budget']}): {variant} vs base: {verdict(tests)}."
-          )
-  lines += ["", "Other experiments (their own questions and reports):", ""]
-  lines += [f"- [{name}]({name}/README.md): {what}" for name, what in OTHER.items()]
-  return "\n".join(lines) + "\n"
+def results_md(out: Path | None = None, data: Path | None = None) -> dict:
+  """Writes experiments/RESULTS.md and experiments/claims/results.json (or ``out``, ``data``)
+  from the claims ledger: one row per claim, one Holm family over all its tests."""
+  out = out or ROOT / "experiments" / "RESULTS.md"
+  return ledger_report(
+    ROOT / LEDGER, out, overwrite=True, command=ledger_command(), data=data,
+    links_from=ROOT / "experiments",
+  )  # fmt: skip
 
 
 def redraw_run_curves() -> list[Path]:
@@ -168,12 +118,10 @@ def main(names: list[str]) -> None:
   unknown = sorted(set(names) - set(EXPERIMENTS))
   if unknown:
     raise SystemExit(f"unknown experiment(s) {unknown}; valid: {', '.join(EXPERIMENTS)}")
-  results = {}
   for name in EXPERIMENTS:
     if not names or name in names:
       regenerate(name)
-    results[name] = json.loads((ROOT / "experiments" / name / "results.json").read_text())
-  (ROOT / "experiments" / "RESULTS.md").write_text(results_md(results))
+  results_md()
   if not names:
     redraw_run_curves()
 

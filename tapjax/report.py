@@ -17,14 +17,21 @@ metrics:
   interpolated between evaluations; a seed that never does is censored one evaluation interval
   past the range (``tapjax.stats.steps_to_threshold``); how many seeds reached it is shown.
 
-Each metric is given as mean and IQM with 95% stratified-bootstrap intervals, and against the
-baseline variant of the same task as the probability of improvement (rliable), and the
-difference with its bootstrap interval and a two-sided test: paired (Wilcoxon signed-rank) where
-the two runs' seeds share initial networks and evaluation states (same task, algorithm, first
-seed, network sizes and random start steps), unpaired (Mann-Whitney U) otherwise; the p-values of
-the whole report are Holm-corrected together. Across several tasks: the IQM of the final return
-normalised by the episode length (DMC returns lie in [0, episode length]) with stratified
-bootstrap over tasks, and performance profiles.
+Each metric is given as mean and IQM with 95% stratified-bootstrap intervals (50,000
+resamples), and against the baseline variant of the same task as the probability of
+improvement, the difference with its bootstrap interval and a two-sided test: paired (Wilcoxon
+signed-rank; P(improvement) the fraction of seed pairs the variant wins) where the two runs'
+seeds share initial networks and evaluation states (same task, algorithm, first seed, network
+sizes and random start steps), unpaired (Mann-Whitney U; rliable's P(improvement)) otherwise;
+the p-values of the whole report are Holm-corrected together (``--no-holm``: not). Across
+several tasks: the IQM of the final return normalised by the episode length (DMC returns lie in
+[0, episode length]) with stratified bootstrap over tasks, and performance profiles.
+
+``tapjax report --ledger FILE [--out RESULTS.md]`` reports a claims ledger instead
+(``load_ledger``; experiments/claims/README.md): each claim names its two runs, seeds, budget,
+metrics and tests; every registered test that can reach 5% is corrected in one Holm family, and
+each claim gets a verdict by the rules of ``VERDICT_RULES``; a claim whose runs are missing or
+short is planned or running, and shows no result.
 """
 
 from __future__ import annotations
@@ -56,6 +63,11 @@ PAIRING_FIELDS = (
 )
 METRICS = ("final", "auc", "steps")
 OUTPUTS = ("results.md", "results.json")
+NO_HOLM = ["--no-holm"]
+HOLM_ELSEWHERE = (
+  "the claims ledger (experiments/claims/claims.toml) corrects every test it registers together, "
+  "one Holm family, and gives the verdicts (experiments/RESULTS.md)"
+)
 
 
 @dataclasses.dataclass
@@ -194,7 +206,6 @@ def task_table(
   base = next((v for v in variants if v.label == baseline), None)
   tests = []
   if base is not None:
-    rng = np.random.default_rng(0)
     for v in variants:
       if v is base:
         continue
@@ -205,8 +216,6 @@ def task_table(
       iv = [mv["seed_ids"].index(i) for i in shared] if pair else slice(None)
       for k in METRICS:
         a, b = mb[k][ib], mv[k][iv]
-        sign = -1.0 if k == "steps" else 1.0  # fewer steps to the threshold is better
-        test = (stats.paired if pair else stats.unpaired)(a, b, rng)
         tests.append(
           {
             "variant": v.label,
@@ -214,11 +223,33 @@ def task_table(
             "paired": pair,
             "seeds": f"{len(a)} paired" if pair else f"{len(b)} vs {len(a)}",
             "min_p": stats.smallest_p(len(a), None if pair else len(b)),
-            "improvement": stats.improvement(sign * b, sign * a, reps),
-            **test,
+            **compare(a, b, pair, reps, better_low=k == "steps"),
           }
         )
   return {"steps": steps, "per_metric": per_metric, "rows": rows, "tests": tests}
+
+
+def compare(
+  a: np.ndarray,
+  b: np.ndarray,
+  pair: bool,
+  reps: int,
+  better_low: bool = False,
+  alternative: str = "two-sided",
+  seed: int = 0,
+) -> dict[str, Any]:
+  """Variant b against baseline a, one per-seed metric: the difference b - a in means with its
+  bootstrap interval, P(improvement) (paired where the seeds are; ``better_low``: fewer is
+  better, as for steps to a threshold) and the rank test's p (paired Wilcoxon or Mann-Whitney;
+  ``alternative`` "greater": b better)."""
+  sign = -1.0 if better_low else 1.0
+  imp = (
+    stats.paired_improvement(sign * a, sign * b, reps, seed)
+    if pair
+    else stats.improvement(sign * b, sign * a, reps, seed)
+  )
+  p = stats.rank_test(sign * a, sign * b, pair, alternative)
+  return {**stats.difference(a, b, pair, reps, seed), "p": p, "improvement": imp}
 
 
 def _budget(config: dict[str, Any], last: int) -> str:
@@ -246,13 +277,15 @@ def markdown(
   threshold: float,
   baseline: str,
   reps: int,
+  holm: bool = True,
 ) -> list[str]:
   lines = [
     "# Report",
     "",
     f"Regenerate: `{command}`",
     "",
-    "Every interval is a 95% percentile bootstrap over seeds (rliable's stratified bootstrap); "
+    f"Every interval is a 95% percentile bootstrap over seeds, {reps:,} resamples (rliable's "
+    "stratified bootstrap, its draws); "
     "IQM = interquartile mean. Over the steps all variants of a task share: *final* = the "
     "return at the last of them, *AUC* = the trapezoid mean return over them, *steps to "
     f"{threshold:g}* = where the return first reaches {threshold:g} and holds it at the next "
@@ -302,24 +335,33 @@ def markdown(
     if len(variants) > 1 and not any(v.label == baseline for v in variants):
       lines += ["", f"No run of this task is named {baseline}: nothing is tested against it."]
     if table["tests"]:
+      corrected = (
+        f"Holm = p corrected over every test in this report ({len(all_tests)})"
+        if holm
+        else f"p is not corrected here: {HOLM_ELSEWHERE}"
+      )
       lines += [
         "",
-        f"Against {baseline}: P(improvement) = the probability that a seed of the variant beats "
-        f"one of {baseline} (fewer steps to {threshold:g} is better) [95% CI]; difference = "
-        f"variant - {baseline} in means [95% CI]; p = two-sided Wilcoxon signed-rank (paired "
-        "seeds) or Mann-Whitney U (unpaired); Holm = p corrected over every test in this report "
-        f"({len(all_tests)}).",
+        f"Against {baseline} (fewer steps to {threshold:g} is better): P(improvement) [95% CI] "
+        f"= on paired seeds, the fraction of pairs in which the variant's seed beats {baseline}'s "
+        "(ties count half), bootstrapped over the pairs; on unpaired ones (rliable's), the "
+        f"probability that a random seed of the variant beats a random one of {baseline}; "
+        f"difference = variant - {baseline} in means [95% CI]; p = two-sided Wilcoxon "
+        f"signed-rank (paired seeds) or Mann-Whitney U (unpaired); {corrected}. Steps to "
+        f"{threshold:g}: {stats.CENSORING}.",
         "",
-        "| variant | metric | P(improvement) | difference | seeds | p | Holm p |",
-        "|---|---|---:|---:|---|---:|---:|",
+        "| variant | metric | P(improvement) | difference | seeds | p |"
+        + (" Holm p |" if holm else ""),
+        "|---|---|---:|---:|---|---:|" + ("---:|" if holm else ""),
       ]
     for t in table["tests"]:
       fmt = _k if t["metric"] == "steps" else (lambda x: f"{x:.0f}")
       imp = t["improvement"]
       lines.append(
-        f"| {t['variant']} | {t['metric']} | {imp['p']:.2f} [{imp['lo']:.2f}, {imp['hi']:.2f}] | "
-        f"{fmt(t['diff'])} [{fmt(t['lo'])}, {fmt(t['hi'])}] | "
-        f"{t['seeds']} | {t['p']:.3g} | {t['holm_p']:.3g} |"
+        f"| {t['variant']} | {t['metric']} | {imp['p']:.2f} [{imp['lo']:.2f}, {imp['hi']:.2f}]"
+        f"{'' if imp['paired'] else ' (unpaired)'} | "
+        f"{fmt(t['diff'])} [{fmt(t['lo'])}, {fmt(t['hi'])}] | {t['seeds']} | {t['p']:.3g} |"
+        + (f" {t['holm_p']:.3g} |" if holm else "")
       )
     lines += _support_lines(variants)
   return lines
@@ -391,11 +433,12 @@ def across_tasks(tasks: dict[str, list[Variant]], tables: dict, reps: int, out: 
 
 def _profiles(scores: dict[str, np.ndarray], path: Path, reps: int) -> None:
   from matplotlib.figure import Figure
-  from rliable import library
 
   taus = np.linspace(0.0, 1.0, 101)
-  with stats.seeded(0):
-    profiles, cis = library.create_performance_profile(scores, taus, reps=reps)
+  # rliable's create_performance_profile (score distributions), on all resamples at once
+  profiles, cis = stats.interval_estimates(
+    scores, lambda s: (s.reshape(len(s), -1)[:, :, None] > taus).mean(axis=1), reps, batched=True
+  )
   fig = Figure(figsize=(6, 4))
   ax = fig.subplots()
   for lab, p in profiles.items():
@@ -417,9 +460,12 @@ def report(
   reps: int = stats.REPS,
   overwrite: bool = False,
   command: str = "",
+  holm: bool = True,
 ) -> dict[str, Any]:
   """Writes OUT/results.md, OUT/results.json, a learning-curve PNG per task and, across tasks,
-  OUT/performance_profile.png; returns what results.json holds."""
+  OUT/performance_profile.png; returns what results.json holds. ``holm``: correct the report's
+  p-values together (Holm); without it they are left uncorrected, for runs whose tests the
+  claims ledger corrects (``ledger_report``)."""
   out = Path(out)
   existing = [f for f in OUTPUTS if (out / f).exists()]
   if existing and not overwrite:
@@ -435,7 +481,7 @@ def report(
     )
   if not command:
     flags = ["--out", str(out), "--threshold", f"{threshold:g}", "--baseline", baseline]
-    command = shlex.join(["tapjax", "report", *map(str, paths), *flags])
+    command = shlex.join(["tapjax", "report", *map(str, paths), *flags, *NO_HOLM[: not holm]])
   tasks: dict[str, list[Variant]] = {}
   for v in variants:
     tasks.setdefault(v.task, []).append(v)
@@ -444,10 +490,11 @@ def report(
     returns = (0.0, float(vs[0].config["episode_length"]))
     tables[task]["bands"] = {v.label: plotting.curve(v.rows, returns, reps) for v in vs}
   tests = [t for table in tables.values() for t in table["tests"]]
-  for t, p in zip(tests, stats.holm([t["p"] for t in tests]) if tests else [], strict=True):
-    t["holm_p"] = p  # one family: every test of the report
+  if holm:
+    for t, p in zip(tests, stats.holm([t["p"] for t in tests]) if tests else [], strict=True):
+      t["holm_p"] = p  # one family: every test of the report
   out.mkdir(parents=True, exist_ok=True)
-  lines = markdown(command, tasks, tables, threshold, baseline, reps)
+  lines = markdown(command, tasks, tables, threshold, baseline, reps, holm)
   lines += across_tasks(tasks, tables, reps, out)
   for task, vs in tasks.items():
     name = "learning_curves.png" if len(tasks) == 1 else f"learning_curves_{file_safe(task)}.png"
@@ -463,6 +510,8 @@ def report(
     "command": command,
     "threshold": threshold,
     "baseline": baseline,
+    "reps": reps,
+    "holm": holm,
     "tasks": {
       task: {
         "algo": ", ".join(sorted({v.config["algo"] for v in tasks[task]})),
@@ -484,14 +533,32 @@ def main(argv: list[str]) -> None:
   parser = argparse.ArgumentParser(
     prog="tapjax report", description=__doc__.split("\n\n")[0].split(": ", 1)[1]
   )
-  parser.add_argument("runs", nargs="+", metavar="RUN_DIR")
-  parser.add_argument("--out", default="runs/report", help="default: runs/report")
+  parser.add_argument("runs", nargs="*", metavar="RUN_DIR")
+  parser.add_argument(
+    "--ledger", metavar="FILE", help="report the claims ledger FILE instead of RUN_DIRs"
+  )
+  parser.add_argument(
+    "--out", help="default: runs/report; with --ledger, the Markdown file (RESULTS.md beside it)"
+  )
   parser.add_argument("--threshold", type=float, default=800.0, help="for steps to threshold")
   parser.add_argument("--baseline", default="base", help="the variant compared against")
   parser.add_argument("--reps", type=int, default=stats.REPS, help="bootstrap resamples")
   parser.add_argument("--overwrite", action="store_true", help="replace an existing report")
+  parser.add_argument(
+    "--no-holm", action="store_true", help="leave p uncorrected (the ledger corrects its tests)"
+  )
   args = parser.parse_args(argv)
   if args.reps < 100:
     raise TapjaxError(f"--reps {args.reps}: use at least 100 bootstrap resamples")
+  if bool(args.ledger) == bool(args.runs):
+    raise TapjaxError("give RUN_DIRs or --ledger FILE, not both or neither")
   command = shlex.join(["tapjax", "report", *argv])
-  report(args.runs, args.out, args.threshold, args.baseline, args.reps, args.overwrite, command)
+  if args.ledger:
+    from tapjax.claims import ledger_report  # claims reads runs through this module
+
+    ledger_report(args.ledger, args.out, args.reps, args.overwrite, command)
+    return
+  report(
+    args.runs, args.out or "runs/report", args.threshold, args.baseline, args.reps,
+    args.overwrite, command, holm=not args.no_holm,
+  )  # fmt: skip

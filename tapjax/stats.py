@@ -1,11 +1,17 @@
-"""Statistics of runs over seeds, for ``tapjax report`` and the experiment scripts.
+"""Statistics of runs over seeds, for ``tapjax report``, the claims ledger and the experiment
+scripts.
 
-Interval estimates and the probability of improvement are rliable's (stratified percentile
-bootstrap over seeds, and over tasks as strata; Agarwal et al. 2021). Hand-written here is what
-rliable lacks: the per-seed metrics of a learning curve (area under it, steps to a threshold
-with a hold rule and censoring), paired comparisons of runs whose seeds share initial networks
-and evaluation states (bootstrap of the per-seed differences and the Wilcoxon signed-rank test),
-the unpaired analogue (Mann-Whitney U), and Holm's correction; scipy supplies the two tests.
+Interval estimates are rliable's (Agarwal et al. 2021): the stratified percentile bootstrap over
+seeds (tasks as strata), computed here draw for draw as rliable's ``get_interval_estimates``
+computes it (the same draws from numpy's global generator, the same percentiles; tested equal),
+but on all resamples at once, which makes rliable's default of 50,000 resamples cheap. The
+probability of improvement is rliable's (unpaired: a random run of X against a random run of Y)
+or, where seeds are paired, the fraction of pairs in which X's seed beats Y's, bootstrapped over
+the pairs. Hand-written here is what rliable lacks: the per-seed metrics of a learning curve
+(area under it, steps to a threshold with a hold rule and censoring), paired comparisons of runs
+whose seeds share initial networks and evaluation states (the bootstrap of the per-seed
+differences and the Wilcoxon signed-rank test), the unpaired analogue (Mann-Whitney U), the exact
+McNemar test of a count of seeds, and Holm's correction; scipy supplies the tests.
 """
 
 from __future__ import annotations
@@ -19,8 +25,11 @@ from collections.abc import Callable
 import numpy as np
 from scipy import stats
 
-RESAMPLES = 10_000  # the experiment scripts' paired bootstraps
-REPS = 2000  # ``tapjax report``'s rliable bootstraps (--reps)
+RESAMPLES = 10_000  # the experiment scripts' own paired bootstraps (bf16_learning, sweep_demo)
+REPS = 50_000  # bootstrap resamples of ``tapjax report`` (--reps) and the ledger: rliable's default
+CONFIDENCE = 0.95
+BLOCK = 5000  # resamples drawn and evaluated at a time (memory: BLOCK x the scores' size)
+ALTERNATIVES = ("two-sided", "greater")  # "greater": the second sample (the variant) is larger
 
 
 def common_steps(rows: list[dict]) -> list[int]:
@@ -54,7 +63,9 @@ def steps_to_threshold(
   ``threshold`` and still holds it at the next evaluation, linearly interpolated between that
   evaluation and the one before (so not quantised to the evaluation grid); and whether it was
   reached. A seed that never reaches it so (the last evaluation has no next one to confirm it)
-  is censored at one evaluation interval past the last step, a lower bound on its true value."""
+  is censored: it counts as one evaluation interval past the last step, a lower bound on its
+  true value, so every statistic of these values is one of steps capped there (see
+  ``CENSORING``)."""
   steps = np.asarray(steps, float)
   censored_at = steps[-1] + (steps[-1] - steps[-2])
   out, reached = np.full(len(x), censored_at), np.zeros(len(x), bool)
@@ -71,10 +82,21 @@ def steps_to_threshold(
   return out, reached
 
 
+CENSORING = (
+  "a seed that never reaches T (and holds it at the next evaluation) within the range is "
+  "censored: it counts as one evaluation interval past the range's last step, a lower bound on "
+  "its true steps, so means, IQMs and differences of steps are of steps capped there. The tests "
+  "compare the capped values: a pair in which both seeds are censored is a tie (Wilcoxon drops "
+  "it); under the null hypothesis the two seeds of a pair are exchangeable whatever the cap, so "
+  "the test stays valid and the cap only sets how far a censored seed's pair weighs"
+)
+
+
 @contextlib.contextmanager
 def seeded(seed: int):
   """numpy's global generator seeded, and restored afterwards: rliable 1.2's StratifiedBootstrap
-  (and its performance profiles) draw from it whatever ``random_state`` says."""
+  (and its performance profiles) draw from it whatever ``random_state`` says, and so does
+  ``interval_estimates``, to draw what rliable draws."""
   state = np.random.get_state()
   np.random.seed(seed)
   try:
@@ -85,26 +107,73 @@ def seeded(seed: int):
     np.random.set_state(state)
 
 
-def interval_estimates(scores: dict, func: Callable, reps: int, seed: int):
-  """rliable's ``get_interval_estimates`` (point estimates and 95% stratified-bootstrap
-  intervals of ``func`` over ``scores``), reproducible (``seeded``)."""
-  from rliable import library
+def _resamples(arrays: tuple[np.ndarray, ...], reps: int) -> list[np.ndarray]:
+  """Each array resampled ``reps`` times along its first axis, independently in every other
+  position (rliable's strata: a task, or an evaluation step), [reps, *shape] each: per
+  replicate, for each array in turn, ``np.random.choice(len(array), array.shape)``, the draws
+  rliable's bootstraps make (StratifiedBootstrap for one array, StratifiedIndependentBootstrap
+  for several), in the same order from numpy's global generator."""
+  if len({a.shape for a in arrays}) == 1:  # one bound for every draw: all of them in one call
+    idx = np.random.randint(0, len(arrays[0]), (reps, len(arrays), *arrays[0].shape))
+    idx = [idx[:, k] for k in range(len(arrays))]
+  else:
+    draws = [[np.random.randint(0, len(a), a.shape) for a in arrays] for _ in range(reps)]
+    idx = [np.stack([d[k] for d in draws]) for k in range(len(arrays))]
+  return [
+    np.take_along_axis(np.broadcast_to(a, (reps, *a.shape)), i, axis=1)
+    for a, i in zip(arrays, idx, strict=True)
+  ]
 
+
+def interval_estimates(
+  scores: dict, func: Callable, reps: int = REPS, seed: int = 0, batched: bool = False
+) -> tuple[dict, dict]:
+  """rliable's ``get_interval_estimates`` (percentile method, 95%): for each key, the point
+  estimate ``func(*scores)`` and the [2, k] interval of ``func`` over ``reps`` stratified
+  bootstrap resamples, from the same draws rliable makes after ``np.random.seed(seed)`` (a
+  value is an array [runs, tasks, ...], or a tuple of them resampled independently). ``func``
+  takes one resample, as rliable's does; ``batched``: it takes a block of them, [n, runs, ...],
+  and returns [n, k] (much faster, and equal up to float summation order). Resamples are drawn
+  and evaluated in blocks of ``BLOCK``, in rliable's order, to bound the memory."""
+  alpha = (1.0 - CONFIDENCE) / 2  # as arch computes the percentiles
+  points, intervals = {}, {}
   with seeded(seed):
-    return library.get_interval_estimates(
-      scores, func, reps=reps, random_state=np.random.RandomState(seed)
-    )
+    for key, value in scores.items():
+      arrays = tuple(
+        np.asarray(a, float) for a in (value if isinstance(value, tuple) else (value,))
+      )
+      points[key] = func(*(a[None] for a in arrays))[0] if batched else func(*arrays)
+      blocks = []
+      for start in range(0, reps, BLOCK):
+        resampled = _resamples(arrays, min(BLOCK, reps - start))
+        if batched:
+          blocks.append(np.asarray(func(*resampled), float).reshape(len(resampled[0]), -1))
+        else:
+          n = len(resampled[0])
+          blocks.append(np.array([np.ravel(func(*(r[i] for r in resampled))) for i in range(n)]))
+      values = np.concatenate(blocks)
+      bounds = [
+        np.percentile(values[:, i], [100 * alpha, 100 * (1 - alpha)])
+        for i in range(values.shape[1])
+      ]
+      intervals[key] = np.array(bounds).T
+  return points, intervals
+
+
+def _mean_and_iqm(s: np.ndarray) -> np.ndarray:
+  """rliable's aggregate_mean and aggregate_iqm of each resample of s [reps, runs, tasks]: the
+  mean of the per-task means, and the 25%-trimmed mean of all runs x tasks (scipy's
+  trim_mean)."""
+  flat = np.sort(s.reshape(len(s), -1), axis=1)
+  cut = int(0.25 * flat.shape[1])
+  return np.stack([s.mean(axis=1).mean(axis=1), flat[:, cut : flat.shape[1] - cut].mean(axis=1)], 1)
 
 
 def mean_iqm(x: np.ndarray, reps: int = REPS, seed: int = 0) -> dict[str, float]:
   """Mean and interquartile mean of [seeds] or [seeds, tasks] scores, each with its 95%
-  stratified-bootstrap interval (rliable)."""
-  from rliable import metrics
-
+  stratified-bootstrap interval (rliable's)."""
   x = np.asarray(x, float).reshape(len(x), -1)
-  point, interval = interval_estimates(
-    {"x": x}, lambda s: np.array([metrics.aggregate_mean(s), metrics.aggregate_iqm(s)]), reps, seed
-  )
+  point, interval = interval_estimates({"x": x}, _mean_and_iqm, reps, seed, batched=True)
   (mean, iqm), ((mean_lo, iqm_lo), (mean_hi, iqm_hi)) = point["x"], interval["x"]
   return {
     "mean": float(mean),
@@ -116,24 +185,83 @@ def mean_iqm(x: np.ndarray, reps: int = REPS, seed: int = 0) -> dict[str, float]
   }
 
 
-def improvement(x: np.ndarray, y: np.ndarray, reps: int = REPS, seed: int = 0) -> dict:
-  """P(X > Y): the probability that a run of X scores above a run of Y (ties count half),
-  averaged over tasks, with its 95% stratified-bootstrap interval (rliable; X and Y resampled
-  independently). x, y: [seeds] or [seeds, tasks]."""
-  from rliable import metrics
+def _improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+  """rliable's probability_of_improvement of each resample, x [reps, nx, tasks], y [reps, ny,
+  tasks]: P(X > Y) per task (ties count half; the Mann-Whitney U over nx ny), averaged over
+  tasks."""
+  gt = (x[:, :, None, :] > y[:, None, :, :]).mean(axis=(1, 2))
+  eq = (x[:, :, None, :] == y[:, None, :, :]).mean(axis=(1, 2))
+  return (gt + 0.5 * eq).mean(axis=1)
 
+
+def improvement(x: np.ndarray, y: np.ndarray, reps: int = REPS, seed: int = 0) -> dict:
+  """Unpaired P(X > Y): the probability that a random run of X scores above a random run of Y
+  (ties count half), averaged over tasks, with its 95% stratified-bootstrap interval (rliable's,
+  X and Y resampled independently). x, y: [seeds] or [seeds, tasks]."""
   x = np.asarray(x, float).reshape(len(x), -1)
   y = np.asarray(y, float).reshape(len(y), -1)
-  point, interval = interval_estimates(
-    {"p": (x, y)}, metrics.probability_of_improvement, reps, seed
-  )
+  point, interval = interval_estimates({"p": (x, y)}, _improvement, reps, seed, batched=True)
   lo, hi = np.ravel(interval["p"])
-  return {"p": float(point["p"]), "lo": float(lo), "hi": float(hi)}
+  return {"p": float(np.ravel(point["p"])[0]), "lo": float(lo), "hi": float(hi), "paired": False}
+
+
+def _mean(s: np.ndarray) -> np.ndarray:
+  return s.reshape(len(s), -1).mean(axis=1)
+
+
+def paired_improvement(a: np.ndarray, b: np.ndarray, reps: int = REPS, seed: int = 0) -> dict:
+  """Paired P(B > A): the fraction of seed pairs in which b's seed scores above a's (ties count
+  half), with the 95% percentile-bootstrap interval over the pairs (rliable's bootstrap of the
+  mean of the per-pair indicator). a, b: [seeds], seed i of one paired with seed i of the
+  other."""
+  won = (b > a) + 0.5 * (b == a)
+  point, interval = interval_estimates({"p": won[:, None]}, _mean, reps, seed, batched=True)
+  lo, hi = np.ravel(interval["p"])
+  return {"p": float(point["p"]), "lo": float(lo), "hi": float(hi), "paired": True}
+
+
+def difference(a: np.ndarray, b: np.ndarray, pair: bool, reps: int = REPS, seed: int = 0) -> dict:
+  """b - a in means with its 95% percentile-bootstrap interval: of the per-pair differences
+  (``pair``; seed i of a with seed i of b) or of each sample resampled on its own."""
+  a, b = np.asarray(a, float), np.asarray(b, float)
+  if pair:
+    point, interval = interval_estimates({"d": (b - a)[:, None]}, _mean, reps, seed, batched=True)
+  else:
+    point, interval = interval_estimates(
+      {"d": (b[:, None], a[:, None])}, lambda y, x: _mean(y) - _mean(x), reps, seed, batched=True
+    )
+  lo, hi = np.ravel(interval["d"])
+  return {"diff": float(point["d"]), "lo": float(lo), "hi": float(hi)}
+
+
+def rank_test(a: np.ndarray, b: np.ndarray, pair: bool, alternative: str = "two-sided") -> float:
+  """The p of Wilcoxon's signed-rank test on the pairs (b_i - a_i; scipy's defaults: pairs with
+  a zero difference dropped, exact distribution without ties or zeros) or of the Mann-Whitney U
+  test; ``alternative`` "greater": b is larger. 1 where the samples cannot differ (every
+  difference zero, or equal samples)."""
+  if alternative not in ALTERNATIVES:
+    raise ValueError(f"alternative {alternative!r}; valid: {', '.join(ALTERNATIVES)}")
+  if pair:
+    return float(stats.wilcoxon(b, a, alternative=alternative).pvalue) if np.any(b != a) else 1.0
+  if np.array_equal(np.sort(a), np.sort(b)) or np.ptp(np.concatenate([a, b])) == 0:
+    return 1.0
+  return float(stats.mannwhitneyu(b, a, alternative=alternative).pvalue)
+
+
+def mcnemar(a_hit: np.ndarray, b_hit: np.ndarray, alternative: str = "two-sided") -> float:
+  """The exact McNemar test of paired yes/no outcomes (seed i of a with seed i of b): the
+  binomial test of the discordant pairs, those where only b's seed or only a's seed said yes,
+  against 1/2; "greater": b says yes more often. 1 with no discordant pair."""
+  only_b, only_a = int(np.sum(b_hit & ~a_hit)), int(np.sum(a_hit & ~b_hit))
+  if only_a + only_b == 0:
+    return 1.0
+  return float(stats.binomtest(only_b, only_a + only_b, 0.5, alternative=alternative).pvalue)
 
 
 def paired(a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> dict[str, float]:
   """Difference b - a of paired per-seed values: mean, percentile-bootstrap 95% CI over the
-  seeds (``RESAMPLES`` resamples), two-sided Wilcoxon signed-rank p (1 if all equal)."""
+  seeds (``RESAMPLES`` resamples), two-sided Wilcoxon signed-rank p (1 if all equal). For the
+  experiment scripts that bootstrap with their own generator; the report uses ``difference``."""
   d = b - a
   idx = rng.integers(0, len(d), (RESAMPLES, len(d)))
   lo, hi = np.percentile(d[idx].mean(1), [2.5, 97.5])
@@ -152,16 +280,18 @@ def unpaired(a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> dict[str
   return {"diff": float(b.mean() - a.mean()), "lo": float(lo), "hi": float(hi), "p": float(p)}
 
 
-def smallest_p(n: int, m: int | None = None) -> float:
-  """The smallest two-sided p the exact test can give: Wilcoxon signed-rank on n pairs (all
-  differences of one sign), or Mann-Whitney U on samples of n and m (complete separation).
-  Above 0.05, no outcome of so few seeds can be significant."""
-  return 2.0 / 2**n if m is None else 2.0 / math.comb(n + m, n)
+def smallest_p(n: int, m: int | None = None, alternative: str = "two-sided") -> float:
+  """The smallest p the exact test can give: Wilcoxon signed-rank (or McNemar, or any sign
+  test) on n pairs, all differences of one sign; or Mann-Whitney U on samples of n and m,
+  completely separated. Two-sided twice the one-sided value. Above 0.05, no outcome of so few
+  seeds can be significant."""
+  one = 1.0 / 2**n if m is None else 1.0 / math.comb(n + m, n)
+  return min(1.0, one if alternative == "greater" else 2 * one)
 
 
 def holm(ps: list[float]) -> list[float]:
   """Holm-Bonferroni adjusted p-values, in the input order."""
-  order = np.argsort(ps)
+  order = np.argsort(ps, kind="stable")
   adjusted, running = np.empty(len(ps)), 0.0
   for rank, i in enumerate(order):
     running = max(running, min(1.0, (len(ps) - rank) * ps[i]))

@@ -57,9 +57,79 @@ def test_holm_and_the_paired_and_unpaired_differences():
   u = stats.unpaired(a, a + 20.0, rng)
   assert u["diff"] == 20.0 and u["lo"] > 0 and u["p"] < 0.001
   assert stats.unpaired(a, a[::-1].copy(), rng)["p"] == 1.0
+  # The report's: bootstrap of the per-pair differences, or of each sample on its own.
+  d = stats.difference(a, a + 5.0 + 0.1 * np.arange(10), True, reps=500)
+  assert d["diff"] == pytest.approx(5.45) and 5.0 <= d["lo"] < 5.45 < d["hi"] <= 5.9
+  d = stats.difference(a, a + 20.0, False, reps=500)
+  assert d["diff"] == 20.0 and 0 < d["lo"] < 20 < d["hi"]
 
 
-def test_mean_iqm_and_probability_of_improvement_are_rliables():
+def test_rank_tests_smallest_p_and_mcnemar_by_hand():
+  a = np.zeros(10)
+  b = np.arange(1.0, 11.0)
+  assert stats.rank_test(a, b, True) == pytest.approx(2 / 2**10) == stats.smallest_p(10)
+  assert stats.rank_test(a, b, True, "greater") == pytest.approx(1 / 2**10)
+  assert stats.smallest_p(10, None, "greater") == 1 / 2**10
+  assert stats.rank_test(b, a, True, "greater") == pytest.approx(1.0)  # the other way
+  assert stats.smallest_p(2) == 0.5 and stats.smallest_p(3, 3) == pytest.approx(0.1)
+  # McNemar: 6 seeds only b reached, 1 only a, 3 both/neither: binomial(6 of 7, 1/2).
+  b_hit = np.array([1, 1, 1, 1, 1, 1, 0, 1, 0, 0], bool)
+  a_hit = np.array([0, 0, 0, 0, 0, 0, 1, 1, 0, 0], bool)
+  assert stats.mcnemar(a_hit, b_hit, "greater") == pytest.approx(8 / 128)
+  assert stats.mcnemar(a_hit, b_hit) == pytest.approx(16 / 128)
+  assert stats.mcnemar(a_hit, a_hit) == 1.0
+  with pytest.raises(ValueError, match="alternative 'less'"):
+    stats.rank_test(a, b, True, "less")
+
+
+def test_paired_improvement_counts_the_pairs_the_variant_wins():
+  a = np.array([1.0, 2.0, 3.0, 4.0])
+  b = np.array([2.0, 1.0, 3.0, 5.0])  # wins 2 pairs, ties 1, loses 1
+  imp = stats.paired_improvement(a, b, reps=500)
+  assert imp["paired"] and imp["p"] == pytest.approx(2.5 / 4)
+  assert 0.0 <= imp["lo"] <= imp["p"] <= imp["hi"] <= 1.0 and imp["lo"] < imp["hi"]
+  # Unpaired, the same samples give rliable's P(X > Y) over all 16 pairs of seeds.
+  assert stats.improvement(b, a, reps=200)["p"] == pytest.approx((7 + 0.5 * 3) / 16)
+
+
+def test_interval_estimates_are_rliables_draw_for_draw(monkeypatch):
+  from rliable import library, metrics
+
+  monkeypatch.setattr(stats, "BLOCK", 128)  # 300 resamples in three blocks, rliable's order
+
+  rng = np.random.default_rng(3)
+  x, y, c = rng.uniform(0, 1000, (10, 2)), rng.uniform(0, 1000, (7, 2)), rng.normal(0, 1, (6, 1, 4))
+  f = lambda s: np.array([metrics.aggregate_mean(s), metrics.aggregate_iqm(s)])  # noqa: E731
+  cases = [
+    ({"x": x, "c": c[:, 0]}, f),  # two keys: the second continues the first's draws
+    ({"p": (x, y)}, metrics.probability_of_improvement),
+    ({"c": c}, lambda s: s.mean(axis=0)[0]),  # one interval per step, as the curves' bands
+  ]
+  for scores, func in cases:
+    with stats.seeded(4):
+      want = library.get_interval_estimates(
+        scores, func, reps=300, random_state=np.random.RandomState(4)
+      )
+    got = stats.interval_estimates(scores, func, reps=300, seed=4)
+    for key in scores:
+      np.testing.assert_array_equal(np.ravel(got[1][key]), np.ravel(want[1][key]))
+      np.testing.assert_allclose(got[0][key], want[0][key])
+  # The batched statistics: the same intervals up to float summation order.
+  with stats.seeded(0):
+    _, want = library.get_interval_estimates({"x": x}, f, reps=300)
+  e = stats.mean_iqm(x, reps=300)
+  np.testing.assert_allclose(
+    [e["mean_lo"], e["iqm_lo"], e["mean_hi"], e["iqm_hi"]], np.ravel(want["x"]), rtol=1e-12
+  )
+  with stats.seeded(0):
+    _, want = library.get_interval_estimates(
+      {"p": (x, y)}, metrics.probability_of_improvement, reps=300
+    )
+  imp = stats.improvement(x, y, reps=300)
+  np.testing.assert_allclose([imp["lo"], imp["hi"]], np.ravel(want["p"]), rtol=1e-12)
+
+
+def test_mean_iqm_and_probability_of_improvement_are_reproducible():
   x = np.array([0.0, 1.0, 2.0, 3.0, 100.0, 4.0, 5.0, 6.0])
   e = stats.mean_iqm(x, reps=200)
   assert e["mean"] == pytest.approx(x.mean()) and e["iqm"] == pytest.approx(3.5)
@@ -93,7 +163,7 @@ def reported(tmp_path_factory):
 
 def test_report_compares_paired_and_unpaired_runs_against_the_baseline(reported):
   root, result = reported
-  table = result["tasks"]["cartpole_balance"]
+  table = result["tasks"]["playground/cartpole_balance"]  # a saved bare name: Playground's port
   assert table["steps"] == STEPS and table["budget"] == "40k steps = 4% of the paper's 1e6"
   assert set(table["variants"]) == {"exp/base", "tap-self", "other/base"}
   tests = {(t["variant"], t["metric"]): t for t in table["tests"]}
@@ -106,10 +176,13 @@ def test_report_compares_paired_and_unpaired_runs_against_the_baseline(reported)
     baseline="exp/base",
     reps=200,
   )
-  tests = {(t["variant"], t["metric"]): t for t in result["tasks"]["cartpole_balance"]["tests"]}
+  tests = {
+    (t["variant"], t["metric"]): t for t in result["tasks"]["playground/cartpole_balance"]["tests"]
+  }
   final = tests[("tap-self", "final")]
   assert final["paired"] and final["diff"] == pytest.approx(100.0) and final["holm_p"] < 0.05
-  assert final["improvement"]["p"] > 0.95
+  assert final["improvement"] == {"p": 1.0, "lo": 1.0, "hi": 1.0, "paired": True}  # 10 of 10
+  assert not tests[("other/base", "final")]["improvement"]["paired"]
   assert not tests[("other/base", "final")]["paired"]  # seeds 10-19: other initial networks
   assert tests[("other/base", "steps")]["diff"] < 0  # reaches 800 sooner
   md = (root / "out2" / "results.md").read_text()
@@ -127,11 +200,12 @@ def test_report_uses_the_steps_every_variant_has_and_spans_tasks(tmp_path):
   write_run(tmp_path / "b" / "base", x, task="cartpole_swingup")
   write_run(tmp_path / "b" / "short", x, task="cartpole_swingup")
   result = report([tmp_path / "a", tmp_path / "b"], tmp_path / "out", reps=100)
-  assert result["tasks"]["cartpole_balance"]["steps"] == STEPS[:4]  # the AUC's common range
-  assert result["tasks"]["cartpole_swingup"]["steps"] == STEPS
+  tasks = result["tasks"]
+  assert tasks["playground/cartpole_balance"]["steps"] == STEPS[:4]  # the AUC's common range
+  assert tasks["playground/cartpole_swingup"]["steps"] == STEPS
   md = (tmp_path / "out" / "results.md").read_text()
   assert "## Across 2 tasks" in md
-  for name in ("learning_curves_cartpole_balance.png", "performance_profile.png"):
+  for name in ("learning_curves_playground-cartpole_balance.png", "performance_profile.png"):
     assert (tmp_path / "out" / name).stat().st_size > 1000
 
 
@@ -161,7 +235,7 @@ def test_a_run_with_fewer_seeds_is_paired_on_the_seeds_both_have(tmp_path):
   (t,) = [
     t
     for t in report([tmp_path / "base", tmp_path / "hurl"], tmp_path / "out", reps=100)["tasks"][
-      "cartpole_balance"
+      "playground/cartpole_balance"
     ]["tests"]
     if t["metric"] == "final"
   ]
@@ -188,3 +262,19 @@ def test_a_variant_trained_in_seed_parts_is_one_variant_paired_with_the_whole_ru
   write_run(parts / "seeds-20-20", x[:1], seed=20, seeds=1, start_steps=100)
   with pytest.raises(TapjaxError, match="differ in start_steps; the parts of one variant"):
     load([tmp_path / "exp"])
+
+
+def test_no_holm_leaves_the_p_values_uncorrected_and_says_where_they_are(tmp_path):
+  from tapjax.cli import main
+
+  x = np.linspace(0, 800, 5) + np.arange(10)[:, None]
+  write_run(tmp_path / "exp" / "base", x)
+  write_run(tmp_path / "exp" / "tap-self", x + 50.0)
+  main(["report", str(tmp_path / "exp"), "--out", str(tmp_path / "out"), "--reps", "100",
+        "--no-holm"])  # fmt: skip
+  result = json.loads((tmp_path / "out" / "results.json").read_text())
+  assert not result["holm"] and result["reps"] == 100
+  assert all("holm_p" not in t for t in result["tasks"]["playground/cartpole_balance"]["tests"])
+  md = (tmp_path / "out" / "results.md").read_text()
+  assert "| variant | metric | P(improvement) | difference | seeds | p |\n" in md
+  assert "p is not corrected here: the claims ledger" in md and "--no-holm`" in md
