@@ -34,16 +34,21 @@ PAPER_BUDGETS: dict[str, Budget] = {
 }
 """Steps per seed and evaluation interval by environment (the task name's first word)."""
 
-_NO_COLLISION = "mjx.put_model refuses DeepMind's model: ({}, box) collisions not implemented"
+_NO_DOG = (
+  "MJX's JAX backend cannot simulate DeepMind's dog: mjx.put_model refuses its ({}, box) "
+  "collisions, and the model uses the noslip solver (noslip_iterations 4), which that backend "
+  "lacks (experiments/suite_ports/dog_check.py); MJX's Warp backend (GPU) or native MuJoCo "
+  "would simulate it"
+)
 UNAVAILABLE: dict[str, str] = {
-  "dog_stand": _NO_COLLISION.format("ellipsoid"),
-  "dog_walk": _NO_COLLISION.format("ellipsoid"),
-  "dog_trot": _NO_COLLISION.format("ellipsoid"),
-  "dog_run": _NO_COLLISION.format("ellipsoid"),
-  "dog_fetch": _NO_COLLISION.format("cylinder"),
+  "dog_stand": _NO_DOG.format("ellipsoid"),
+  "dog_walk": _NO_DOG.format("ellipsoid"),
+  "dog_trot": _NO_DOG.format("ellipsoid"),
+  "dog_run": _NO_DOG.format("ellipsoid"),
+  "dog_fetch": _NO_DOG.format("ellipsoid and cylinder"),
 }
 """Tasks of the paper's environments that MJX cannot simulate, with what MJX said when given
-DeepMind's model (measured: experiments/playground_vs_dmc/unavailable.py)."""
+DeepMind's model (measured with mujoco-mjx 3.17: experiments/suite_ports/dog_check.py)."""
 
 PRESETS = ("paper",)
 CHECKPOINTS_PER_RUN = 10

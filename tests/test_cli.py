@@ -55,7 +55,7 @@ BAD = [
   (["--num-processes", "two"], "--num-processes must be an integer, got 'two'"),
   (["--steps", "8000"], "--steps 8000 must exceed --start-steps 8000: the first"),
   (["--tap-critic", "max"], "--tap-critic must be 'min' or 'q1', got 'max'"),
-  (["--task", "dog_walk"], "--task dog_walk is not available: mjx.put_model refuses"),
+  (["--task", "dog_walk"], "--task dog_walk is not available: MJX's JAX backend cannot"),
 ]
 
 

@@ -27,6 +27,8 @@ class PortSpec(NamedTuple):
 
 
 PORTS: dict[str, PortSpec] = {
+  "fish_upright": PortSpec("fish", "upright", 21, 5),
+  "fish_swim": PortSpec("fish", "swim", 24, 5),
   "quadruped_walk": PortSpec("quadruped", "walk", 78, 12),
   "quadruped_run": PortSpec("quadruped", "run", 78, 12),
 }
