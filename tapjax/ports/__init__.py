@@ -27,6 +27,10 @@ class PortSpec(NamedTuple):
 
 
 PORTS: dict[str, PortSpec] = {
+  "cartpole_balance": PortSpec("cartpole", "balance", 5, 1),
+  "cartpole_balance_sparse": PortSpec("cartpole", "balance_sparse", 5, 1),
+  "cartpole_swingup": PortSpec("cartpole", "swingup", 5, 1),
+  "cartpole_swingup_sparse": PortSpec("cartpole", "swingup_sparse", 5, 1),
   "fish_upright": PortSpec("fish", "upright", 21, 5),
   "fish_swim": PortSpec("fish", "swim", 24, 5),
   "quadruped_walk": PortSpec("quadruped", "walk", 78, 12),
