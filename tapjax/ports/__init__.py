@@ -33,8 +33,13 @@ PORTS: dict[str, PortSpec] = {
   "cartpole_swingup_sparse": PortSpec("cartpole", "swingup_sparse", 5, 1),
   "fish_upright": PortSpec("fish", "upright", 21, 5),
   "fish_swim": PortSpec("fish", "swim", 24, 5),
+  "hopper_stand": PortSpec("hopper", "stand", 15, 4),
+  "hopper_hop": PortSpec("hopper", "hop", 15, 4),
   "quadruped_walk": PortSpec("quadruped", "walk", 78, 12),
   "quadruped_run": PortSpec("quadruped", "run", 78, 12),
+  "walker_stand": PortSpec("walker", "stand", 24, 6),
+  "walker_walk": PortSpec("walker", "walk", 24, 6),
+  "walker_run": PortSpec("walker", "run", 24, 6),
 }
 
 

@@ -71,7 +71,7 @@ def tolerance(
     raise ValueError(f"margin must be non-negative: {margin}")
   x = jnp.asarray(x)
   in_bounds = (lower <= x) & (x <= upper)
-  if margin == 0:
-    return jnp.where(in_bounds, 1.0, 0.0)
+  if margin == 0:  # float32, not weakly typed: a state leaf's type must not change under jit
+    return in_bounds.astype(jnp.float32)
   distance = jnp.where(x < lower, lower - x, x - upper) / margin
   return jnp.where(in_bounds, 1.0, _sigmoid(distance, value_at_margin, sigmoid))
