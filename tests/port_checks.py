@@ -250,3 +250,22 @@ def assert_same_distribution(
   failed = [(tested[i], float(h)) for i, h in zip(order, holm, strict=True) if h < alpha]
   assert not failed, f"reset distributions differ (Holm p < {alpha}): {failed}"
   return float(holm.min())
+
+
+def assert_resets_match(port_resets: list, dm_env, n: int) -> tuple[float, float]:
+  """The port's fresh resets (pipeline states) against ``n`` of ``dm_env``'s (a
+  ``suite.load``ed env, reset here), per coordinate of qpos then qvel, by
+  ``assert_same_distribution``; returns (its smallest Holm p, the smallest unadjusted KS p
+  over the coordinates that vary). Coordinates are named by joint (models of 1-dof joints)."""
+  ours = np.stack([np.r_[s.pipeline_state.qpos, s.pipeline_state.qvel] for s in port_resets])
+  theirs = []
+  for _ in range(n):
+    dm_env.reset()
+    theirs.append(np.r_[dm_env.physics.data.qpos, dm_env.physics.data.qvel])
+  m = dm_env.physics.model
+  joints = [m.joint(j).name for j in range(m.njnt)]
+  names = [f"qpos[{j}]" for j in joints] + [f"qvel[{j}]" for j in joints]
+  theirs = np.stack(theirs)
+  p = assert_same_distribution(ours, theirs, names)
+  raw = min(stats.ks_2samp(a, b).pvalue for a, b in zip(ours.T, theirs.T, strict=True) if np.ptp(a))
+  return p, raw

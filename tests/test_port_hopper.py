@@ -41,7 +41,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy import stats
 
 if sys.version_info >= (3, 13):  # the ranges leave dm-control out there (no labmaze wheel)
   pytest.importorskip("dm_control", reason="dm-control is not installed (Python >= 3.13)")
@@ -54,7 +53,7 @@ from tapjax.ports import hopper
 from tests.port_checks import (
   Rig,
   assert_model_is_dm_controls,
-  assert_same_distribution,
+  assert_resets_match,
   dm_flat,
   free_rollout_horizon,
 )
@@ -200,18 +199,7 @@ def test_reset_touch_is_dm_controls(rig):
 
 def test_reset_distribution_is_dm_controls(port_resets):
   """300 fresh resets against 300 of dm_control's (other seeds), per qpos and qvel coordinate."""
-  ours = np.stack([np.r_[s.pipeline_state.qpos, s.pipeline_state.qvel] for s in port_resets])
-  env = _dm_env("hop", 5000)
-  theirs = []
-  for _ in range(N_RESETS):
-    env.reset()
-    theirs.append(np.r_[env.physics.data.qpos, env.physics.data.qvel])
-  m = env.physics.model
-  names = [f"qpos[{m.joint(j).name}]" for j in range(m.njnt)]
-  names += [f"qvel[{m.joint(j).name}]" for j in range(m.njnt)]
-  theirs = np.stack(theirs)
-  p = assert_same_distribution(ours, theirs, names)
-  raw = min(stats.ks_2samp(a, b).pvalue for a, b in zip(ours.T, theirs.T, strict=True) if np.ptp(a))
+  p, raw = assert_resets_match(port_resets, _dm_env("hop", 5000), N_RESETS)
   print(f"reset qpos/qvel, smallest Holm p: {p:.3g} (smallest unadjusted KS p: {raw:.3g})")
 
 
