@@ -12,7 +12,7 @@ from tapjax.config import TrainConfig
 @pytest.mark.parametrize(
   "task,steps,eval_every",
   [
-    ("humanoid_walk", 5_000_000, 50_000),
+    ("playground/humanoid_walk", 5_000_000, 50_000),
     ("hopper_hop", 5_000_000, 50_000),
     ("quadruped_run", 2_000_000, 20_000),
     ("fish_swim", 2_000_000, 20_000),
@@ -75,7 +75,7 @@ def test_tasks_marks_paper_budgets_ports_and_unavailable_tasks(capsys):
   lines = capsys.readouterr().out.splitlines()
   row = {line.split()[0]: line for line in lines if line and not line.startswith(" ")}
   ours = ["tapjax,", "dm_control's", "model", "and", "task"]
-  assert row["humanoid_walk"].split()[1:] == ["67", "21", "5e6", "/", "5e4", *ours]
+  assert row["hopper_hop"].split()[1:] == ["15", "4", "5e6", "/", "5e4", *ours]
   assert row["quadruped_walk"].split()[1:] == ["78", "12", "2e6", "/", "2e4", *ours]
   theirs = ["MuJoCo", "Playground's"]
   assert row["playground/humanoid_walk"].split()[1:] == [
