@@ -1,18 +1,22 @@
 """The claims ledger: each claim of the TAP paper that tapjax tests, written down as data before
 its runs (task, runs, seeds, budget, metrics, tests), and the verdicts of all of them, corrected
-together in one Holm family. ``tapjax report --ledger FILE [--out RESULTS.md]`` writes its
-report; experiments/claims/README.md says what each field means and how to add or amend a claim.
+together in one weighted Holm family. ``tapjax report --ledger FILE [--out RESULTS.md]`` writes
+its report; experiments/claims/README.md says what each field means and how to add or amend a
+claim.
 
-Each claim names its two runs, seeds, budget, metrics and tests; every registered test that can
-reach 5% is corrected in one Holm family, and each claim gets a verdict by the rules of
-``VERDICT_RULES``; a claim whose runs are missing or short is planned or running, and shows no
-result. The runs are read, and their per-seed metrics computed, by ``tapjax.report``.
+Each claim names its two runs, seeds, budget, metrics and tests, and its Holm weight; every
+registered test that can reach 5% is corrected in one weighted Holm family (each test carries its
+claim's weight), and each claim gets a verdict by the rules of ``VERDICT_RULES``; a claim whose
+runs are missing or short is planned or running, and shows no result. The runs are read, and
+their per-seed metrics computed, by ``tapjax.report``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import re
 import shlex
 import tomllib
 from collections import defaultdict
@@ -64,6 +68,7 @@ _CLAIM_FIELDS: dict[str, tuple[type | tuple[type, ...], bool]] = {  # name: (typ
   "level": ((int, float), False),
   "reported_in": (list, False),
   "notes": (str, False),
+  "weight": ((int, float), False),
 }
 
 
@@ -108,6 +113,7 @@ class Claim:
   level: float | None = None
   reported_in: tuple[str, ...] = ()
   notes: str = ""
+  weight: float = 1.0  # the Holm weight of each of its tests (stats.holm)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -184,12 +190,15 @@ def _claim(path: Path, i: int, c: dict, ids: set[str]) -> Claim:
       raise _bad(path, where, field, f"is given exactly when a test's metric is {metric!r}")
   if not all(isinstance(e, str) for e in c.get("reported_in", [])):
     raise _bad(path, where, "reported_in", "must be a list of experiment folder names")
+  weight = c.get("weight", 1)
+  if not math.isfinite(weight) or weight <= 0:
+    raise _bad(path, where, "weight", f"must be a positive number, got {weight!r}")
   ids.add(c["id"])
   return Claim(
     c["id"], c["question"], c["paper"], c["section"], c["registered"], c["task"], c["algo"],
     arms["treatment"], arms["baseline"], tuple(seeds), c["steps"], c["eval_every"],
     c["eval_episodes"], tuple(tests), c.get("threshold"), c.get("level"),
-    tuple(c.get("reported_in", ())), c.get("notes", ""),
+    tuple(c.get("reported_in", ())), c.get("notes", ""), float(weight),
   )  # fmt: skip
 
 
@@ -348,8 +357,9 @@ def _claim_result(ledger: Ledger, claim: Claim, reps: int, seed: int = 0) -> dic
   }
 
 
-def _verdict(result: dict[str, Any], m: int) -> str:
-  """The claim's verdict by the rules of ``VERDICT_RULES``."""
+def _verdict(result: dict[str, Any], total_weight: float) -> str:
+  """The claim's verdict by the rules of ``VERDICT_RULES``; ``total_weight``: the summed Holm
+  weights of the counted family (its size m when every weight is 1)."""
   if result["status"] != "complete":
     return result["status"]
   counted = [t for t in result["tests"] if t["counted"]]
@@ -360,7 +370,7 @@ def _verdict(result: dict[str, Any], m: int) -> str:
     return f"contradicted ({', '.join(con)})" + (f"; supported ({', '.join(pro)})" if pro else "")
   if pro:
     return f"supported ({', '.join(pro)})"
-  if all(t["min_p"] * m >= ALPHA for t in counted):
+  if all(t["min_p"] * total_weight / t["weight"] >= ALPHA for t in counted):
     return "underpowered"
   return "not supported"
 
@@ -373,7 +383,7 @@ VERDICT_RULES = (
   "contradict: its claim is at worst not supported",
   "**underpowered**: neither, and no outcome of the claim's tests could have reached Holm p < "
   "0.05 on its own: each counted test's smallest attainable p (every pair one way) times the "
-  "family size m is at least 0.05, or it has no counted test",
+  "family's total weight over the test's weight is at least 0.05, or it has no counted test",
   "**not supported**: none of these (the design could have detected the effect and did not)",
   "**planned** / **running, N of M steps**: the claim's runs do not exist yet / have not "
   "reached its budget on every registered seed: no result is shown",
@@ -381,9 +391,10 @@ VERDICT_RULES = (
 
 
 def ledger_results(ledger: Ledger, reps: int = stats.REPS, seed: int = 0) -> dict[str, Any]:
-  """Every claim's status, estimates and tests; the one Holm family over every registered test
-  whose design can reach p < ALPHA (a test without results yet counts at p = 1); verdicts.
-  ``seed``: the bootstraps' (0 in every report; others measure the resampling's own noise)."""
+  """Every claim's status, estimates and tests; the one weighted Holm family over every
+  registered test whose design can reach p < ALPHA (a test without results yet counts at p = 1),
+  each test weighted by its claim's ``weight``; verdicts. ``seed``: the bootstraps' (0 in every
+  report; others measure the resampling's own noise)."""
   results = [_claim_result(ledger, c, reps, seed) for c in ledger.claims]
   family = []
   for claim, r in zip(ledger.claims, results, strict=True):
@@ -392,21 +403,23 @@ def ledger_results(ledger: Ledger, reps: int = stats.REPS, seed: int = 0) -> dic
       min_p = stats.smallest_p(len(claim.seeds), None, ct.alternative)
       entry = by_metric.get(ct.metric)
       if entry is not None:
-        entry |= {"min_p": min_p, "counted": min_p < ALPHA, "holm_p": None}
+        entry |= {"min_p": min_p, "counted": min_p < ALPHA, "weight": claim.weight, "holm_p": None}
       if min_p < ALPHA:
-        family.append((entry, 1.0 if entry is None else entry["p"]))
-  for (entry, _), p in zip(family, stats.holm([p for _, p in family]), strict=True):
+        family.append((entry, 1.0 if entry is None else entry["p"], claim.weight))
+  adjusted = stats.holm([p for _, p, _ in family], [w for _, _, w in family])
+  for (entry, _, _), p in zip(family, adjusted, strict=True):
     if entry is not None:
       entry["holm_p"] = p
-  m = len(family)
+  total_weight = math.fsum(w for _, _, w in family)
   for r in results:
-    r["verdict"] = _verdict(r, m)
+    r["verdict"] = _verdict(r, total_weight)
   return {
     "ledger": ledger.path.name,
     "reps": reps,
     "alpha": ALPHA,
-    "family": m,
-    "family_with_results": sum(e is not None for e, _ in family),
+    "family": len(family),
+    "family_weight": total_weight,
+    "family_with_results": sum(e is not None for e, _, _ in family),
     "claims": results,
   }
 
@@ -443,6 +456,24 @@ def _seeds(seeds: tuple[int, ...]) -> str:
   )
 
 
+def _ids(ids: list[str]) -> str:
+  """Claim ids, each run of three or more consecutive numbers under one prefix shortened:
+  R1-R11, C1-C5."""
+  runs: list[list] = []  # [prefix, first number, last number], or [id, None, None]
+  for i in dict.fromkeys(ids):
+    head, num = re.fullmatch(r"(.*?)(\d*)", i).groups()
+    if num and runs and runs[-1][0] == head and runs[-1][2] == int(num) - 1:
+      runs[-1][2] = int(num)
+    else:
+      runs.append([head, int(num), int(num)] if num else [i, None, None])
+  return ", ".join(
+    h if a is None
+    else f"{h}{a}-{h}{b}" if b > a + 1
+    else ", ".join(f"{h}{n}" for n in range(a, b + 1))
+    for h, a, b in runs
+  )  # fmt: skip
+
+
 def _difference(t: dict[str, Any]) -> str:
   if t["metric"] == "above":
     return f"{t['diff']:+.0f} seeds [{t['lo']:+.0f}, {t['hi']:+.0f}]"
@@ -468,18 +499,25 @@ def ledger_markdown(
   """RESULTS.md's lines; its links are relative to the folder ``links_from``."""
   import os
 
-  m, done = res["family"], res["family_with_results"]
+  m, done, total = res["family"], res["family_with_results"], res["family_weight"]
   by_id = {r["id"]: r for r in res["claims"]}
-  n_counted = {}
+  n_counted, by_weight = {}, defaultdict(list)  # by_weight: weight -> counted tests' claims
   for c in ledger.claims:
     for t in c.tests:
       p = stats.smallest_p(len(c.seeds), None, t.alternative)
       if p < ALPHA:
-        n_counted[(len(c.seeds), t.alternative)] = p
-  power = "; ".join(
-    f"{'one' if alt == 'greater' else 'two'}-sided on {n} pairs, {p:.3g} x {m} = {p * m:.3g}"
-    for (n, alt), p in sorted(n_counted.items())
+        n_counted[(len(c.seeds), t.alternative, c.weight)] = p
+        by_weight[c.weight].append(c.id)
+  weights = "; ".join(
+    f"weight {w:g}: {len(ids)} test{'s' * (len(ids) != 1)} ({_ids(ids)})"
+    for w, ids in sorted(by_weight.items(), reverse=True)
   )
+  power = "; ".join(
+    f"{'one' if alt == 'greater' else 'two'}-sided on {n} pairs at weight {w:g}, "
+    f"{p:.3g} x {total:g} / {w:g} = {p * total / w:.3g}"
+    for (n, alt, w), p in sorted(n_counted.items(), key=lambda kv: (-kv[0][2], kv[0][:2]))
+  )
+  first = ", ".join(f"{ALPHA * w / total:.2g} at weight {w:g}" for w in sorted(by_weight))
 
   def link(name: str) -> str:
     rel = os.path.relpath(ledger.root / "experiments" / name / "README.md", links_from)
@@ -518,21 +556,29 @@ def ledger_markdown(
     "exact McNemar test (binomial on the discordant pairs) for the count at or above L; "
     "two-sided, or one-sided toward the claimed direction where the claim says so before its "
     "runs. Every claim's direction is that the treatment is better.",
-    f"- **One Holm family, m = {m}**: every test the ledger registers whose design can reach p "
-    f"< {ALPHA} at all ({done} with results; {m - done} of claims not yet run, counted at p = 1 "
-    "until they end, so finishing a claim can only lower the others' Holm p, and registering "
-    "one can raise them). A test whose smallest attainable p is 0.05 or more (2 or 3 seeds) is "
-    "shown but not counted: no outcome could reject it, and counting it would only weaken the "
-    "rest (Tarone, 1990).",
+    f"- **One Holm family, weighted: m = {m} tests, total weight {total:g}**: every test the "
+    f"ledger registers whose design can reach p < {ALPHA} at all ({done} with results; "
+    f"{m - done} of claims not yet run, counted at p = 1 until they end, so finishing a claim "
+    "can only lower the others' Holm p, and registering one can raise them). A test whose "
+    "smallest attainable p is 0.05 or more (2 or 3 seeds) is shown but not counted: no outcome "
+    "could reject it, and counting it would only weaken the rest (Tarone, 1990). Each test "
+    "carries its claim's Holm weight, fixed in the ledger with the claim (the ledger's rule: 10 "
+    "for a claim registered before its runs, confirmatory; 1 for the rest, exploratory); here "
+    f"{weights}. Holm's weighted form (Holm, 1979) orders the tests by p / weight and compares "
+    f"each in turn with {ALPHA} x its weight / the total weight of it and the tests after it: "
+    "a larger weight is a fixed larger share of the 0.05, and the chance of any false "
+    "rejection in the family stays at most 0.05.",
     "- **Verdicts**: " + "; ".join(VERDICT_RULES) + ".",
     "- **No claim is an equivalence claim**: *not supported* and *underpowered* say that no "
     "difference was detected, never that there is none. Equivalence would need an equivalence "
     "test (TOST) with a margin fixed before the runs; none is registered.",
-    f"- **Power in this family**: the smallest attainable p times m is {power}. A two-sided "
-    f"exact test on 10 pairs can reach Holm p < {ALPHA} only in a family of at most "
-    f"{int(ALPHA / stats.smallest_p(10)) if stats.smallest_p(10) else 0} tests, a one-sided one "
-    f"in at most {int(ALPHA / stats.smallest_p(10, None, 'greater'))} (unless other tests "
-    "reject first), and then only if every pair goes the claimed way.",
+    f"- **Power in this family**: a test is first compared with {ALPHA} x its weight / "
+    f"{total:g}: {first}. Its smallest attainable p (every pair one way) times the family's "
+    f"total weight over its weight is {power}; below {ALPHA}, some outcome of the test could "
+    f"reach Holm p < {ALPHA} on its own. A two-sided exact test on 10 pairs can do so only while "
+    f"the family's total weight is at most {int(ALPHA / stats.smallest_p(10))} times the test's "
+    f"weight, a one-sided one {int(ALPHA / stats.smallest_p(10, None, 'greater'))} times "
+    "(unless other tests reject first).",
     "",
     "## Claims",
     "",
@@ -567,7 +613,7 @@ def ledger_markdown(
       "",
       f'The paper ({c.section}): "{c.paper}"',
       "",
-      f"Registered: {c.registered}" + (f" {c.notes}" if c.notes else ""),
+      f"Registered: {c.registered} Holm weight {c.weight:g}." + (f" {c.notes}" if c.notes else ""),
       "",
       f"**Verdict: {r['verdict']}.**",
     ]

@@ -11,7 +11,8 @@ the pairs. Hand-written here is what rliable lacks: the per-seed metrics of a le
 (area under it, steps to a threshold with a hold rule and censoring), paired comparisons of runs
 whose seeds share initial networks and evaluation states (the bootstrap of the per-seed
 differences and the Wilcoxon signed-rank test), the unpaired analogue (Mann-Whitney U), the exact
-McNemar test of a count of seeds, and Holm's correction; scipy supplies the tests.
+McNemar test of a count of seeds, and Holm's correction (weighted or not); scipy supplies the
+tests.
 """
 
 from __future__ import annotations
@@ -289,11 +290,24 @@ def smallest_p(n: int, m: int | None = None, alternative: str = "two-sided") -> 
   return min(1.0, one if alternative == "greater" else 2 * one)
 
 
-def holm(ps: list[float]) -> list[float]:
-  """Holm-Bonferroni adjusted p-values, in the input order."""
-  order = np.argsort(ps, kind="stable")
+def holm(ps: list[float], weights: list[float] | None = None) -> list[float]:
+  """Holm's adjusted p-values, in the input order; with ``weights``, Holm's weighted form (Holm
+  1979), which gives each hypothesis a fixed share of the level in proportion to its weight
+  while still controlling the familywise error of the whole family. The hypotheses are ordered
+  by p / weight (ties in input order); the k-th in that order gets the largest, over j <= k, of
+  min(1, p_(j) x (the weights of the j-th and all after it, summed) / w_(j)). Without weights,
+  or with equal ones, that is Holm-Bonferroni's (m - j + 1) p_(j), exactly."""
+  w = np.ones(len(ps)) if weights is None else np.asarray(weights, float)
+  if w.shape != (len(ps),):
+    raise ValueError(f"holm: {w.size} weights for {len(ps)} p-values; give one per p-value")
+  if not np.all(np.isfinite(w) & (w > 0)):
+    raise ValueError(f"holm: weights must be positive finite numbers, got {w.tolist()}")
+  if len(set(w.tolist())) <= 1:
+    w = np.ones(len(ps))  # equal weights are unweighted Holm: ones give its values exactly
+  order = np.argsort(np.asarray(ps, float) / w, kind="stable")
+  tail = np.cumsum(w[order][::-1])[::-1]  # the weights of each hypothesis and all after it
   adjusted, running = np.empty(len(ps)), 0.0
   for rank, i in enumerate(order):
-    running = max(running, min(1.0, (len(ps) - rank) * ps[i]))
+    running = max(running, min(1.0, ps[i] * tail[rank] / w[i]))
     adjusted[i] = running
   return adjusted.tolist()
