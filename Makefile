@@ -8,8 +8,7 @@ STAMP := $(VENV)/.tapjax-installed
 TRAIN_ARGS ?= --task cartpole_balance --shaping tap-self --seeds 2 --steps 30000 \
               --eval-every 5000 --out runs/train --overwrite
 
-# playground/humanoid_walk until tapjax's own humanoid lands (docs/tasks.md)
-TASK ?= playground/humanoid_walk
+TASK ?= humanoid_walk
 BENCH_ARGS ?=
 # `make notebook NOTEBOOK_ARGS="--no-browser --port 8899"` on a remote machine.
 NOTEBOOK_ARGS ?=

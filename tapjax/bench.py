@@ -1,6 +1,6 @@
 """``tapjax bench``: throughput of physics, updates and the whole training step, one task.
 
-    tapjax bench --task playground/humanoid_walk   # or: make bench (its default TASK)
+    tapjax bench --task humanoid_walk   # or: make bench (its default TASK)
 
 Prints a table and writes ``benchmarks/<task>.json`` and ``benchmarks/<task>.md``:
 
@@ -530,9 +530,7 @@ def _validated(config: TrainConfig, args: argparse.Namespace) -> TrainConfig:
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
   parser = argparse.ArgumentParser(prog="tapjax bench", description=__doc__.split("\n\n")[0])
-  # Playground's humanoid until tapjax's own lands (docs/tasks.md); the committed
-  # benchmarks/humanoid_walk.* were measured on it.
-  parser.add_argument("--task", default="playground/humanoid_walk")
+  parser.add_argument("--task", default="humanoid_walk")
   parser.add_argument(
     "--full",
     action="store_true",
