@@ -21,6 +21,7 @@ how the reset checks get theirs. The checks:
 from __future__ import annotations
 
 from collections.abc import Callable
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -269,3 +270,70 @@ def assert_resets_match(port_resets: list, dm_env, n: int) -> tuple[float, float
   p = assert_same_distribution(ours, theirs, names)
   raw = min(stats.ks_2samp(a, b).pvalue for a, b in zip(ours.T, theirs.T, strict=True) if np.ptp(a))
   return p, raw
+
+
+# Shared by the planar ports' checks (walker, hopper): every task's reward per step.
+
+
+def host_data(data, i: int) -> SimpleNamespace:
+  """Env ``i`` of a batched ``mjx.Data`` as host arrays, the fields the rewards read."""
+  fields = ("qpos", "qvel", "xpos", "xipos", "xmat", "sensordata", "ctrl")
+  return SimpleNamespace(**{f: np.asarray(getattr(data, f))[i] for f in fields})
+
+
+def resynced_all_tasks(rig, dm_envs, split, steps, rng, rewards, restart=None):
+  """``resynced_deviation`` with every task's reward, step by step:
+  ``rewards`` maps a task name to (the port's ``reward_terms``, dm_control's task
+  ``get_reward``), evaluated on the port's and on dm_control's post-step state; ``restart(t,
+  dm_envs)``, if given, may set dm_control's states before step t. Returns the
+  largest deviation over the envs of each step, per observation part and per task reward
+  (``reward/<task>``), arrays [steps], and per task the number of env-steps where dm_control's
+  reward was nonzero."""
+  per_step: dict[str, list[float]] = {}
+  nonzero = dict.fromkeys(rewards, 0)
+  state = rig.state
+  for t in range(steps):
+    if restart is not None:
+      restart(t, dm_envs)
+    actions = rng.uniform(-1, 1, (N_ENVS, rig.env.action_dim))
+    synced = rig.set_physics(state, [e.physics for e in dm_envs])
+    state, transition, info = rig(synced, actions)
+    assert bool(info.valid.all()) and not bool(info.truncated.any())
+    timesteps = [e.step(c) for e, c in zip(dm_envs, rig.dm_command(actions), strict=True)]
+    step_worst = worst_deviation(split, transition.obs_t, transition.r_t, timesteps)
+    step_worst.pop("reward")
+    data = state.pipeline.pipeline_state
+    for name, (ours, theirs) in rewards.items():
+      devs = []
+      for i, env in enumerate(dm_envs):
+        reward = theirs(env.physics)
+        devs.append(abs(float(ours(host_data(data, i))[0]) - reward))
+        nonzero[name] += int(reward > 0)
+      step_worst[f"reward/{name}"] = max(devs)
+    for k, v in step_worst.items():
+      per_step.setdefault(k, []).append(v)
+  rig.state = state
+  return {k: np.asarray(v) for k, v in per_step.items()}, nonzero
+
+
+def assert_within(per_step, tol_max, tol_p90) -> None:
+  """Each part's largest and 90th-percentile per-step deviation within its tolerances."""
+  for part in tol_max:
+    worst, p90 = per_step[part].max(), np.percentile(per_step[part], 90)
+    assert worst <= tol_max[part], (part, "largest", worst, tol_max[part])
+    assert p90 <= tol_p90[part], (part, "90th percentile", p90, tol_p90[part])
+
+
+def summary(per_step) -> str:
+  return ", ".join(
+    f"{k}: max {v.max():.2g} (step {v.argmax()}) p90 {np.percentile(v, 90):.2g}"
+    for k, v in per_step.items()
+  )
+
+
+def dm_reset_obs(env, qpos) -> np.ndarray:
+  """dm_control's initial observation at ``qpos`` (its reset_context: mj_resetData, qpos, then
+  ``after_reset``'s mj_forward with actuation disabled)."""
+  with env.physics.reset_context():
+    env.physics.data.qpos[:] = qpos
+  return dm_flat(env.task.get_observation(env.physics))

@@ -54,10 +54,13 @@ from tests.port_checks import (
   Rig,
   assert_model_is_dm_controls,
   assert_resets_match,
+  assert_within,
   dm_flat,
+  dm_reset_obs,
   free_rollout_horizon,
+  resynced_all_tasks,
+  summary,
 )
-from tests.test_port_walker import assert_within, dm_reset_obs, resynced_all_tasks, summary
 
 pytestmark = pytest.mark.xdist_group("port_hopper")
 
