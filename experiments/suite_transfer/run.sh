@@ -26,7 +26,7 @@ for stage in "${@:-playground tapjax eval}"; do
     case $s in
       playground|tapjax) mkdir -p "$HERE/runs"; for t in "${TASKS[@]}"; do train "$s" "$t"; done ;;
       eval) PYTHONPATH=. .venv/bin/python "$HERE/dmc_eval.py" "$HERE"/runs/*/ --episodes 20 \
-              --out "$HERE/transfer.csv" | tee "$HERE/eval.log" ;;
+              --out "$HERE/transfer.csv" --episodes-out "$HERE/episodes.csv" | tee "$HERE/eval.log" ;;
       *) echo "unknown stage $s; valid: playground tapjax eval" >&2; exit 2 ;;
     esac
   done
