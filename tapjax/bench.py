@@ -80,7 +80,7 @@ from typing import Any
 import numpy as np
 
 from tapjax.config import ALGOS, MATMUL_DTYPES, METHODS, TrainConfig, resolve
-from tapjax.errors import TapjaxError
+from tapjax.errors import TapjaxError, check_out_dir
 
 # ----------------------------------------------------------------------------- FLOP counts
 
@@ -467,7 +467,7 @@ def _suites_main(args: argparse.Namespace, argv: list[str] | None) -> dict[str, 
     raise TapjaxError(
       f"--suites {' '.join(unknown)}: not a task of tapjax's own suite; valid: {', '.join(ours)}"
     )
-  outputs = [Path(args.out) / f"suites.{ext}" for ext in ("json", "md")]
+  outputs = [check_out_dir(args.out) / f"suites.{ext}" for ext in ("json", "md")]
   existing = [str(p) for p in outputs if p.exists()]
   if existing and not args.overwrite:
     raise TapjaxError(
@@ -1197,7 +1197,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print(json.dumps(result))
     return {}
   name = file_safe(args.task)
-  outputs = [Path(args.out) / f"{name}.{ext}" for ext in ("json", "md")]
+  outputs = [check_out_dir(args.out) / f"{name}.{ext}" for ext in ("json", "md")]
   existing = [str(p) for p in outputs if p.exists()]
   if existing and not args.overwrite:  # checked before any timing
     raise TapjaxError(

@@ -10,10 +10,16 @@ Checkpoints written before this (keyed by leaf index, ``00000``, ``00001``, ...)
 their index is the leaf's position in the state's flattened tree, which the fields renamed
 since (``TrainState.prior`` -> ``shaping``, the replay column ``g_tm1`` -> ``extras``) kept,
 and each leaf's shape and dtype are checked the same way.
+
+A damaged checkpoint (a file truncated, emptied or missing, e.g. by a full disk or a copy cut
+short) raises ``DamagedCheckpoint`` naming it and the file; ``check_intact`` finds one before
+anything is restored, by reading every stored value once (``latest_intact``: the newest that
+reads, for a resume).
 """
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from pathlib import Path
@@ -27,6 +33,18 @@ from tapjax.errors import TapjaxError
 
 BUFFERS = ".replay"  # path prefix of the replay buffer leaves in a TrainState
 _INDEX_KEY = re.compile(r"\d{5}")  # the keys of index-keyed (older) checkpoints
+_ITEM = "default"  # the item directory orbax writes in each checkpoint STEP/
+_JSON_FILES = ("_METADATA", "_sharding", "array_metadatas")  # an item's JSON files (or folder)
+
+
+class DamagedCheckpoint(TapjaxError):
+  """A checkpoint whose files cannot be read (truncated, emptied or missing); ``step`` says
+  which."""
+
+  def __init__(self, directory: Path, step: int, reason: str):
+    super().__init__(f"checkpoint {step} in {directory} is damaged ({reason})")
+    self.step = step
+    self.reason = reason
 
 
 def _this_process_only() -> ocp.options.MultiprocessingOptions:
@@ -81,15 +99,94 @@ def steps(directory: Path) -> list[int]:
     mngr.close()
 
 
+def _first_line(e: BaseException, bare: bool = False) -> str:
+  """An exception's message up to its first line break (TensorStore's go on for pages),
+  after its type unless ``bare``."""
+  text = (str(e).splitlines() or [""])[0].split(" See full TensorStore details")[0]
+  return text if bare else f"{type(e).__name__}: {text}"
+
+
+def check_intact(directory: Path, step: int) -> None:
+  """Reads every stored byte of checkpoint ``step`` once, undecoded: the item's JSON files and
+  each value of its OCDBT store, one at a time (memory: one chunk). Raises
+  ``DamagedCheckpoint`` naming the first file that does not read. Cheaper than a restore (no
+  decoding, nothing placed on a device) and free of orbax's concurrent reads, whose failures
+  print tracebacks from TensorStore's threads. Python-side, not jittable."""
+  import tensorstore as ts
+
+  item_dir = Path(directory) / str(step) / _ITEM
+  if not item_dir.is_dir():
+    raise DamagedCheckpoint(directory, step, f"no {item_dir}")
+  for name in _JSON_FILES:  # those present: orbax's restore names one it needs and lacks
+    where = item_dir / name
+    for path in sorted(where.iterdir()) if where.is_dir() else [where] if where.exists() else []:
+      try:
+        json.loads(path.read_bytes())
+      except (OSError, ValueError) as e:
+        raise DamagedCheckpoint(directory, step, f"{path}: {_first_line(e)}") from e
+  if not (item_dir / "manifest.ocdbt").exists():
+    return  # not the OCDBT layout tapjax writes; orbax's restore reports what it cannot read
+  spec = {"driver": "ocdbt", "base": f"file://{item_dir.absolute()}/"}
+  try:  # TensorStore's errors are ValueErrors, naming the file that does not read
+    store = ts.KvStore.open(spec, context=ts.Context()).result()  # no cache of earlier reads
+    keys = store.list().result()
+  except ValueError as e:
+    raise DamagedCheckpoint(directory, step, _first_line(e, bare=True)) from e
+  for key in keys:
+    try:
+      found = store.read(key).result().state == "value"
+    except ValueError as e:
+      found, why = False, _first_line(e, bare=True)
+    else:
+      why = "listed but missing"
+    if not found:
+      raise DamagedCheckpoint(directory, step, f"value {key.decode()} in {item_dir}: {why}")
+
+
+def latest_intact(
+  directory: Path, before: int | None = None
+) -> tuple[int, list[DamagedCheckpoint]]:
+  """The newest checkpoint in ``directory`` (older than ``before``, if given) that
+  ``check_intact`` reads, and what is wrong with each newer one (newest first). Raises the
+  newest's ``DamagedCheckpoint``, saying that no older one reads, if none does."""
+  available = [s for s in steps(directory) if before is None or s < before]
+  if not available:
+    raise TapjaxError(f"no checkpoint found in {directory}")
+  damaged: list[DamagedCheckpoint] = []
+  for step in reversed(available):
+    try:
+      check_intact(directory, step)
+      return step, damaged
+    except DamagedCheckpoint as e:
+      damaged.append(e)
+  kept = ", ".join(map(str, available[:-1]))
+  older = f"the older kept checkpoints ({kept}) are damaged too" if kept else "no older one is kept"
+  raise DamagedCheckpoint(directory, available[-1], f"{damaged[0].reason}; {older}")
+
+
+def set_aside(directory: Path, step: int) -> Path:
+  """Renames checkpoint ``step`` to ``STEP.damaged`` (``STEP.damaged-2``, ... if taken), out
+  of ``steps``' sight, so that a resume from an older one saves ``step`` anew; returns where it
+  went. The files are kept for a look."""
+  source = Path(directory) / str(step)
+  target, n = source.with_name(f"{step}.damaged"), 1
+  while target.exists():
+    n += 1
+    target = source.with_name(f"{step}.damaged-{n}")
+  source.rename(target)
+  return target
+
+
 def _stored_layout(item_dir: Path, step: int) -> dict[str, Any]:
   """The stored leaves' metadata (shape, dtype) by key, read before any data."""
+  directory = item_dir.parent.parent
   if not item_dir.exists():
-    raise TapjaxError(f"checkpoint {step} is missing or incomplete: no {item_dir}")
+    raise DamagedCheckpoint(directory, step, f"no {item_dir}")
   checkpointer = ocp.StandardCheckpointer(multiprocessing_options=_this_process_only())
   meta = checkpointer.metadata(item_dir.absolute())  # orbax needs absolute paths
   tree = getattr(meta, "item_metadata", meta)
   if tree is None:
-    raise TapjaxError(f"checkpoint {step} in {item_dir.parent.parent} has no readable metadata")
+    raise DamagedCheckpoint(directory, step, f"no readable metadata in {item_dir}")
   return dict(tree)
 
 
@@ -148,7 +245,7 @@ def restore(directory: Path, step: int, like: Any, without_buffers: bool = False
   path. With ``without_buffers``, a checkpoint saved without replay buffers restores with
   ``like``'s. Index-keyed checkpoints (written before paths) restore by leaf position."""
   named = _named_leaves(like)
-  item_dir = Path(directory) / str(step) / "default"
+  item_dir = Path(directory) / str(step) / _ITEM
   mngr = _manager(directory)
   try:
     stored = _stored_layout(item_dir, step)
@@ -177,10 +274,7 @@ def restore(directory: Path, step: int, like: Any, without_buffers: bool = False
   except TapjaxError:
     raise
   except Exception as e:  # orbax raises many types; the user needs one line
-    first = str(e).splitlines()[0] if str(e) else ""
-    raise TapjaxError(
-      f"cannot restore checkpoint {step} from {directory}: {type(e).__name__}: {first}"
-    ) from e
+    raise DamagedCheckpoint(directory, step, f"cannot restore it: {_first_line(e)}") from e
   finally:
     mngr.close()
   leaves = [restored[key_of[n]] if n in key_of and key_of[n] in restored else x for n, x in named]

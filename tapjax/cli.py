@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import json
 import platform
 import sys
 from pathlib import Path
@@ -22,6 +21,7 @@ USAGE = """usage: tapjax {train,tasks,maze,bench,eval,report} ...   (tapjax --ve
   tapjax train --sweep critic_lr=1e-3,3e-4 --sweep shaping_scale=0,1 --seeds 10 ...
                                   a grid x seeds in one process, sharded over --devices N
   tapjax train --resume RUN_DIR   continue a run from its last checkpoint (any device count)
+       [--steps N]                 extend it to N steps (not HuRL: its schedule spans --steps)
        [--resume-without-buffers]  also from one saved with --no-checkpoint-buffers
   tapjax train ... --coordinator HOST:PORT --num-processes P --process-id I
                                   one of P processes (hosts), each training --seeds / P seeds
@@ -47,8 +47,11 @@ TRAIN_DESCRIPTION = "\n".join(
     "--seeds (and --sweep grid points) train together in one process, vmapped. Without --out "
     "the run goes to a new runs/TASK-ALGO-SHAPING-YYYYmmdd-HHMMSS (printed).",
     "--resume RUN_DIR: continue a run from its last checkpoint (only --progress, --tensorboard "
-    "and --devices may change). --resume-without-buffers: with --resume, accept a checkpoint "
-    "saved with --no-checkpoint-buffers (the replay buffers restart empty).",
+    "and --devices may change; a larger --steps extends the run, recorded in its config.json "
+    "as steps and extended_from, except HuRL's, whose schedule spans --steps; a damaged latest "
+    "checkpoint is set aside for the older one kept, saying so). --resume-without-buffers: "
+    "with --resume, accept a checkpoint saved with --no-checkpoint-buffers (the replay buffers "
+    "restart empty).",
     "--preset paper: the TAP paper's budget for the task (Appendix B: steps, evaluation "
     "interval), 10 seeds and a checkpoint every tenth of the run, except the flags given; "
     "prints the wall time expected from the task's benchmark.",
@@ -132,20 +135,19 @@ def cmd_train(argv: list[str]) -> None:
     if resume is not None and dist["--preset"] is not None:
       _fail("--preset applies to a new run; --resume continues with the run's own config")
     if resume is not None:
-      path = Path(resume) / "config.json"
-      if not path.exists():
-        _fail(f"--resume {resume}: no config.json there (not a tapjax run directory)")
-      saved = TrainConfig.from_dict(json.loads(path.read_text()))
+      from tapjax.config import read_config
+
+      saved = read_config(Path(resume), f"--resume {resume}")
       config = tyro.cli(TrainConfig, args=argv, default=saved, prog="tapjax train")
       changed = {
         f.name
         for f in dataclasses.fields(TrainConfig)
         if getattr(config, f.name) != getattr(saved, f.name)
-      } - {"progress", "tensorboard", "devices"}
+      } - {"progress", "tensorboard", "devices", "steps"}  # steps: `train.run` checks it
       if changed:
         _fail(
           f"--resume cannot change {sorted(changed)}; only --progress, --tensorboard and "
-          "--devices may differ"
+          "--devices may differ, and --steps may grow"
         )
       config = dataclasses.replace(config, out=resume)
     else:

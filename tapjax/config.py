@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 from typing import Annotated, Any
 
 import tyro
@@ -156,6 +157,10 @@ class TrainConfig:
   """With --out: write TensorBoard event files to RUN_DIR/tensorboard (a sweep: one per point),
   the mean over seeds of every metrics.csv column and the evaluation return's mean, min and
   max; watch with `tensorboard --logdir RUN_DIR`. The CSVs stay the record."""
+  extended_from: Annotated[tuple[int, ...], tyro.conf.Suppress] = ()
+  """The --steps this run had before each `tapjax train --resume RUN_DIR --steps N` extended
+  it, oldest first (empty: the budget it was started with). Written by tapjax, not a flag;
+  ``steps`` is the run's budget now (``tapjax.train``: what an extension keeps)."""
 
   @property
   def capacity(self) -> int:
@@ -173,10 +178,31 @@ class TrainConfig:
       raise TapjaxError(f"unknown config fields {sorted(unknown)}; valid: {sorted(fields)}")
     if "compact_replay" not in data:  # saved before the compact layout: two-array buffers
       data = {**data, "compact_replay": False}
-    for name in ("hidden", "sweep"):
+    for name in ("hidden", "sweep", "extended_from"):
       if name in data:
         data = {**data, name: tuple(data[name])}
     return cls(**data)
+
+
+def read_config(run_dir: Path, label: str) -> TrainConfig:
+  """The config (unresolved) that ``run_dir``'s config.json holds, or a one-line
+  ``TapjaxError`` beginning with ``label`` (``--resume D``, ``--prior D``, ``D``) that names
+  the file and what it should be."""
+  path = Path(run_dir) / "config.json"
+  if not path.is_file():
+    raise TapjaxError(f"{label}: no config.json there (not a tapjax run directory)")
+  try:
+    data = json.loads(path.read_text())
+    if not isinstance(data, dict):
+      raise TypeError(f"it holds a JSON {type(data).__name__}")
+    return TrainConfig.from_dict(data)
+  except (ValueError, TypeError) as e:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+    if isinstance(e, TapjaxError):  # unknown fields: already says what is valid
+      raise TapjaxError(f"{label}: {path}: {e}") from e
+    raise TapjaxError(
+      f"{label}: {path} is unreadable ({e}); it should be the JSON object of TrainConfig's "
+      "fields that tapjax train writes"
+    ) from e
 
 
 def read_saved(data: dict[str, Any]) -> dict[str, Any]:

@@ -66,7 +66,7 @@ import optax
 from flax import struct
 
 from tapjax import theory
-from tapjax.errors import TapjaxError
+from tapjax.errors import TapjaxError, check_out_dir
 
 LAYOUT: tuple[str, ...] = (
   "S..##",
@@ -699,7 +699,7 @@ def maze_main(argv: list[str]) -> None:
     prog="tapjax maze",
     description="Tabular maze study of TAP (paper Fig. 1 and Fig. 8). --quick: small preset.",
   )
-  existing = sorted(f for f in OUTPUT_FILES if (Path(config.out) / f).exists())
+  existing = sorted(f for f in OUTPUT_FILES if (check_out_dir(config.out) / f).exists())
   if existing and not config.overwrite:
     raise TapjaxError(
       f"--out {config.out} already holds a maze study ({', '.join(existing)}); pass "

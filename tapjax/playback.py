@@ -87,8 +87,27 @@ def load_policy(run_dir: Path, config: TrainConfig, step: int) -> Policy:
   if step not in in_checkpoints:
     targets, step = priors.restore_targets(run_dir, config, step)
     return Policy(targets.actor, step, f"target actor of {priors.POTENTIALS_DIR}/{step}")
+  check_intact(run_dir, step)
   states = restore_train_state(run_dir, config, step, without_buffers=True)
   return Policy(states.agent.actor_params, step, f"online actor of checkpoints/{step}")
+
+
+def check_intact(run_dir: Path, step: int) -> None:
+  """Refuses a damaged checkpoint ``step`` (``checkpoint.check_intact``) in one line that names
+  it and the newest older one that reads, as the ``--step`` to give. Eval does not switch to
+  it by itself: its returns, and the evals.csv row it compares them with, are those of the
+  step asked for."""
+  directory = run_dir / "checkpoints"
+  try:
+    checkpoint.check_intact(directory, step)
+  except checkpoint.DamagedCheckpoint as e:
+    try:
+      older, _ = checkpoint.latest_intact(directory, before=step)
+    except TapjaxError:
+      raise TapjaxError(f"{e}; no older checkpoint is kept that reads") from e
+    raise TapjaxError(
+      f"{e}; the older kept checkpoint {older} reads: tapjax eval {run_dir} --step {older}"
+    ) from e
 
 
 def restore_train_state(

@@ -16,7 +16,6 @@ seed k for every target seed.
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -24,7 +23,7 @@ import jax
 import numpy as np
 
 from tapjax import checkpoint
-from tapjax.config import TrainConfig, resolve
+from tapjax.config import TrainConfig, read_config, resolve
 from tapjax.errors import TapjaxError
 
 POTENTIALS_DIR = "potentials"
@@ -63,13 +62,7 @@ def seed_map(num_seeds: int, num_prior_seeds: int, prior_seed: int) -> tuple[int
 def read_run_config(run_dir: Path, label: str) -> TrainConfig:
   """The resolved config of the run in ``run_dir``: one run (a sweep's grid point, not the
   sweep's top directory). Errors begin with ``label`` (``--prior D``, or ``D``)."""
-  path = run_dir / "config.json"
-  if not path.is_file():
-    raise TapjaxError(f"{label}: no config.json there (not a tapjax run directory)")
-  try:
-    config = resolve(TrainConfig.from_dict(json.loads(path.read_text())))
-  except (json.JSONDecodeError, TypeError) as e:
-    raise TapjaxError(f"{label}: config.json is unreadable ({e})") from e
+  config = resolve(read_config(run_dir, label))
   if config.sweep:
     from tapjax.sweep import points
 

@@ -48,7 +48,7 @@ import numpy as np
 
 from tapjax import plotting, stats
 from tapjax.envs import file_safe
-from tapjax.errors import TapjaxError
+from tapjax.errors import TapjaxError, check_out_dir
 
 # Config fields that fix a seed's initial networks, random start-up actions and evaluation
 # states: runs that agree on them are compared seed by seed.
@@ -466,7 +466,7 @@ def report(
   OUT/performance_profile.png; returns what results.json holds. ``holm``: correct the report's
   p-values together (Holm); without it they are left uncorrected, for runs whose tests the
   claims ledger corrects (``ledger_report``)."""
-  out = Path(out)
+  out = check_out_dir(out)
   existing = [f for f in OUTPUTS if (out / f).exists()]
   if existing and not overwrite:
     raise TapjaxError(

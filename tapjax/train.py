@@ -8,6 +8,7 @@ The pure functions it drives (``make_trainer``, ``compile_trainer``, ``advance``
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import shutil
@@ -23,8 +24,8 @@ import numpy as np
 
 from tapjax import parallel, shaping, sweep
 from tapjax import replay as replay_lib
-from tapjax.config import TrainConfig, resolve, validate
-from tapjax.errors import Interrupted, TapjaxError
+from tapjax.config import TrainConfig, read_config, resolve, validate
+from tapjax.errors import Interrupted, TapjaxError, check_out_dir
 from tapjax.priors import POTENTIALS_DIR, save_potential
 from tapjax.trainer import (
   CompiledTrainer,
@@ -78,25 +79,107 @@ def _groups(config: TrainConfig, out: Path | None) -> list[_Group]:
   ]
 
 
-def _prepare_out(config: TrainConfig) -> Path | None:
+def _check_out(config: TrainConfig) -> None:
+  """Refuses a ``--out`` that cannot hold this new run, before any work (a prior loaded, a
+  HuRL-MC heuristic fit, a compile)."""
   if config.out is None:
-    return None
-  out = Path(config.out)
-  if out.exists() and any(out.iterdir()):
-    if not config.overwrite:
-      raise TapjaxError(
-        f"--out {out} already exists and is not empty; pass --overwrite to replace it, "
-        "or --resume to continue it"
-      )
-    shutil.rmtree(out)
-  out.mkdir(parents=True, exist_ok=True)
+    return
+  out = check_out_dir(config.out)
+  if out.exists() and any(out.iterdir()) and not config.overwrite:
+    raise TapjaxError(
+      f"--out {out} already exists and is not empty; pass --overwrite to replace it, "
+      "or --resume to continue it"
+    )
+
+
+def _write_configs(config: TrainConfig, out: Path) -> None:
+  """The run's config.json, and each sweep point's in its directory (made if new)."""
   (out / "config.json").write_text(config.to_json())
   for group in _groups(config, out):
     if group.out != out:  # a sweep's point: a run directory of its own (a prior for later runs)
-      group.out.mkdir()
+      group.out.mkdir(exist_ok=True)
       point = sweep.point_config(config, group.point, str(group.out))
       (group.out / "config.json").write_text(point.to_json())
+
+
+def _prepare_out(config: TrainConfig) -> Path | None:
+  if config.out is None:
+    return None
+  _check_out(config)
+  out = Path(config.out)
+  if out.exists() and any(out.iterdir()):  # with --overwrite
+    shutil.rmtree(out)
+  out.mkdir(parents=True, exist_ok=True)
+  _write_configs(config, out)
   return out
+
+
+def _extended(saved: TrainConfig, config: TrainConfig) -> tuple[TrainConfig, str]:
+  """``config``, a resume of the run whose config is ``saved``, with a larger ``steps`` taken
+  as an extension, and a line saying what it keeps (empty: the budget did not change).
+
+  Besides where the loop stops, two things read the total budget: the shaping method, where
+  its ``Entry.budget_bound`` says so (HuRL's schedule: refused), and the replay capacity
+  min(buffer_size, steps), which keeps its size (``buffer_size`` set to it: the same
+  allocation). The extended config thus trains the whole run as a run started with it would
+  (tests/test_faults.py checks this); ``extended_from`` records the budgets before. A smaller
+  ``steps`` is refused."""
+  if config.steps == saved.steps:
+    return config, ""
+  if config.steps < saved.steps:
+    raise TapjaxError(
+      f"--steps {config.steps} is below the run's --steps {saved.steps}: --resume continues a "
+      "run to its budget or extends it, never shortens it"
+    )
+  bound = shaping.get(config.shaping).budget_bound
+  if bound:
+    raise TapjaxError(
+      f"--resume cannot extend a --shaping {config.shaping} run from --steps {saved.steps} to "
+      f"{config.steps}: {bound}; train a new run with --steps {config.steps}"
+    )
+  history = (*saved.extended_from, saved.steps)
+  config = dataclasses.replace(config, buffer_size=saved.capacity, extended_from=history)
+  validate(config)
+  note = (
+    f"extending the run from --steps {saved.steps} to {config.steps} (config.json: steps "
+    f"{config.steps}, extended_from {list(history)})"
+  )
+  if saved.buffer_size != saved.capacity:
+    note += (
+      f"; the replay buffer keeps its {saved.capacity} transitions per seed (buffer_size "
+      f"{saved.capacity}, was {saved.buffer_size}), the oldest overwritten from then on"
+    )
+  return config, note
+
+
+def _resume(config: TrainConfig) -> TrainConfig:
+  """What a resume of ``config.out`` continues with, checked before any work: the run's saved
+  config, extended if ``config.steps`` is larger (``_extended``, recorded in its config.json
+  files), and its newest checkpoint that reads, newer damaged ones set aside (``STEP.damaged``)
+  with a line saying so."""
+  from tapjax import checkpoint
+
+  out = Path(config.out)
+  saved = resolve(read_config(out, f"--resume {out}"))
+  config, note = _extended(saved, config)
+  try:
+    step, damaged = checkpoint.latest_intact(out / "checkpoints")
+  except checkpoint.DamagedCheckpoint as e:
+    raise TapjaxError(
+      f"{e}: --resume {out} has no checkpoint to continue from; train the run again with "
+      "--overwrite"
+    ) from e
+  for e in damaged:
+    moved = checkpoint.set_aside(out / "checkpoints", e.step)
+    print(
+      f"tapjax: {e}; set aside as {moved}, resuming from the older kept checkpoint {step}",
+      file=sys.stderr,
+      flush=True,
+    )
+  if note:
+    _write_configs(config, out)
+    print(f"tapjax: {note}", file=sys.stderr, flush=True)
+  return config
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -223,6 +306,10 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
 
   config = resolve(config)
   validate(config)
+  if resume:
+    config = _resume(config)
+  else:
+    _check_out(config)
   prior = shaping.load_prior(config)
   seeds = sweep.member_seeds(config)
   mesh = parallel.make_mesh(config.devices, len(seeds))

@@ -145,6 +145,8 @@ class Entry(NamedTuple):
   check_prior: (TrainConfig, the prior run's TrainConfig) -> None; refuses a wrong prior
   load_prior:  (TrainConfig) -> priors.Prior, or None for ``priors.load_prior`` (the prior's
     target networks as they were saved)
+  budget_bound: why the method depends on the run's total ``steps`` (a schedule over it), so
+    that ``--resume`` cannot extend its run; empty: it does not
   """
 
   make: Any
@@ -152,3 +154,4 @@ class Entry(NamedTuple):
   needs_prior: bool = False
   check_prior: Any = no_checks
   load_prior: Any = None
+  budget_bound: str = ""

@@ -130,4 +130,7 @@ HURL = Entry(
   validate=validate,
   needs_prior=True,
   load_prior=load_prior,
+  budget_bound="HuRL's lambda anneals from --hurl-lambda0 to 1 over the run's --steps "
+  "(tapjax.shaping.hurl.schedule): under a longer budget lambda would drop back below 1, and "
+  "the steps trained so far followed another schedule",
 )
