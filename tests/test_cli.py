@@ -199,8 +199,8 @@ def test_resume_after_a_crash_matches_the_uninterrupted_run(tmp_path, capsys):
   for tag in ("train/critic_loss", "eval/return_mean"):
     assert [s for s, _ in _scalars(cut, tag)] == [s for s, _ in _scalars(full, tag)], tag
   with pytest.raises(SystemExit):
-    main(["train", "--resume", str(cut), "--steps", "120"])
-  assert "--resume cannot change ['steps']" in capsys.readouterr().err
+    main(["train", "--resume", str(cut), "--steps", "60"])
+  assert "--steps 60 is below the run's --steps 80" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM])

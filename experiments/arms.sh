@@ -1,0 +1,47 @@
+# Shared start|stop|status of a long two-arm experiment (sourced by experiments/*/run.sh, which
+# set HERE, ARMS, CORE, FLAGS and STEPS, and cd to the repository root first).
+#
+# Layout (experiments/layout_2core): one single-threaded process per arm, each pinned to its
+# core and niced so that other work on the machine goes first. Each arm's run directory is
+# $HERE/runs/<arm>; its checkpoints (git-ignored) let `start` continue it in a later session
+# (--resume); its CSVs are committed at the end of every stage.
+case ${1:-} in
+  start)
+    # Linux autogroups give every session an equal share whatever its processes' nice
+    # values, so a niced run in one session still takes half the CPU from another's work.
+    if [ "$(cat /proc/sys/kernel/sched_autogroup_enabled 2>/dev/null || echo 0)" = 1 ]; then
+      echo "note: sched_autogroup is on, so nice does not yield to other sessions' work" \
+        "(echo 0 > /proc/sys/kernel/sched_autogroup_enabled turns it off)" >&2
+    fi
+    mkdir -p "$HERE/runs"
+    for arm in "${ARMS[@]}"; do
+      if pgrep -f -- "(--out|--resume) $HERE/runs/$arm( |$)" >/dev/null; then
+        echo "$arm: already running"; continue
+      fi
+      if [ -f "$HERE/runs/$arm/config.json" ]; then
+        args=(--resume "$HERE/runs/$arm")
+      else
+        args=("${FLAGS[@]}" --shaping "$arm" --out "$HERE/runs/$arm")
+      fi
+      echo "$(date -u +%FT%TZ) start: tapjax train ${args[*]}" >> "$HERE/runs/$arm.log"
+      XLA_FLAGS="--xla_cpu_multi_thread_eigen=false" nohup nice -n 19 taskset -c "${CORE[$arm]}" \
+        .venv/bin/tapjax train "${args[@]}" >> "$HERE/runs/$arm.log" 2>&1 &
+      echo "$arm: started on core ${CORE[$arm]} (log $HERE/runs/$arm.log)"
+    done ;;
+  stop)
+    for arm in "${ARMS[@]}"; do
+      pkill -TERM -f -- "(--out|--resume) $HERE/runs/$arm( |$)" && echo "$arm: SIGTERM sent" ||
+        echo "$arm: not running"
+    done
+    echo "each saves a checkpoint at its next chunk boundary (under a minute) and exits" ;;
+  status)
+    for arm in "${ARMS[@]}"; do
+      f=$HERE/runs/$arm/evals.csv
+      if [ -f "$f" ]; then
+        echo "$arm: evaluated up to step $(tail -n +2 "$f" | cut -d, -f1 | sort -n | tail -1) of $STEPS"
+      else
+        echo "$arm: no evaluations yet"
+      fi
+    done ;;
+  *) echo "usage: $0 start|stop|status" >&2; exit 2 ;;
+esac
