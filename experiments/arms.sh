@@ -19,6 +19,12 @@ case ${1:-} in
         echo "$arm: already running"; continue
       fi
       if [ -f "$HERE/runs/$arm/config.json" ]; then
+        if ! ls -d "$HERE/runs/$arm"/checkpoints/[0-9]* >/dev/null 2>&1; then
+          # A new machine keeps the committed CSVs but not the git-ignored checkpoints.
+          echo "$arm: its checkpoints are gone (new machine?): move $HERE/runs/$arm aside" \
+            "(git mv it to an attempt folder, say so in $HERE/README.md) and start again" >&2
+          continue
+        fi
         args=(--resume "$HERE/runs/$arm")
       else
         args=("${FLAGS[@]}" --shaping "$arm" --out "$HERE/runs/$arm")
