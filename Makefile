@@ -15,7 +15,7 @@ NOTEBOOK_ARGS ?=
 # pytest-xdist workers: XLA compiles on one core, and compiles dominate the suite.
 TEST_WORKERS ?= 2
 
-.PHONY: venv train test bench notebook notebooks lint format clean clean-runs
+.PHONY: venv metaworld-venv train test bench notebook notebooks lint format clean clean-runs
 
 venv: $(STAMP)
 
@@ -28,10 +28,23 @@ $(STAMP): pyproject.toml requirements.lock
 	$(PY) -m pip install -q --no-deps -e .
 	touch $(STAMP)
 
+# Meta-World's own reach-v3, the ground truth of tests/test_port_metaworld.py: a venv of its own,
+# since metaworld 3.1.1 pins mujoco==3.3.0 (tapjax's is 4). Installed from the package index.
+METAWORLD_VENV := .venv-metaworld
+METAWORLD_STAMP := $(METAWORLD_VENV)/.metaworld-installed
+
+metaworld-venv: $(METAWORLD_STAMP)
+
+$(METAWORLD_STAMP): tests/metaworld-requirements.txt
+	test -x $(METAWORLD_VENV)/bin/python || $(PYTHON) -m venv $(METAWORLD_VENV)
+	$(METAWORLD_VENV)/bin/python -m pip install -q --upgrade pip
+	$(METAWORLD_VENV)/bin/python -m pip install -q -r tests/metaworld-requirements.txt
+	touch $(METAWORLD_STAMP)
+
 train: $(STAMP)
 	$(VENV)/bin/tapjax train $(TRAIN_ARGS)
 
-test: $(STAMP)
+test: $(STAMP) $(METAWORLD_STAMP)
 	$(PY) -m pytest tests -n $(TEST_WORKERS) --dist loadgroup --durations=15
 
 bench: $(STAMP)
@@ -53,7 +66,7 @@ format: $(STAMP)
 
 # Build and cache artifacts only: runs/ (every run made without --out, the newest bench) stays.
 clean:
-	rm -rf $(VENV) .jax_cache .pytest_cache .ruff_cache *.egg-info
+	rm -rf $(VENV) $(METAWORLD_VENV) .jax_cache .pytest_cache .ruff_cache *.egg-info
 
 # Deletes every run under runs/ (not the committed experiments/), listing what it removes.
 clean-runs:

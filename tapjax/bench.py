@@ -346,7 +346,7 @@ def physics_program(task: str, num_envs: int, steps: int, bare: bool = False) ->
   import jax
   import jax.numpy as jnp
 
-  from tapjax.envs import load_task, make_env
+  from tapjax.envs import jit, load_task, make_env
 
   env = make_env(task)
   keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
@@ -360,7 +360,7 @@ def physics_program(task: str, num_envs: int, steps: int, bare: bool = False) ->
   def body(s, _):
     return step_fn(s, action), None
 
-  run = jax.jit(lambda s: jax.lax.scan(body, s, None, length=steps)[0])
+  run = jit(task, lambda s: jax.lax.scan(body, s, None, length=steps)[0])
 
   def setup(executables):
     run_exe, reset_exe = executables
@@ -368,7 +368,7 @@ def physics_program(task: str, num_envs: int, steps: int, bare: bool = False) ->
     return lambda: jax.block_until_ready(run_exe(state))
 
   return Program(
-    [lambda: run.lower(jax.eval_shape(reset, keys)), lambda: jax.jit(reset).lower(keys)],
+    [lambda: run.lower(jax.eval_shape(reset, keys)), lambda: jit(task, reset).lower(keys)],
     setup,
     num_envs * steps,
   )

@@ -41,6 +41,7 @@ class TaskSpec(NamedTuple):
   obs_dim: int
   action_dim: int
   source: str = "playground"  # "playground" (MuJoCo Playground's port) or "tapjax" (tapjax.ports)
+  compiler_options: tuple[tuple[str, Any], ...] = ()  # ports.PortSpec.compiler_options
 
 
 PLAYGROUND_PREFIX = "playground/"
@@ -83,7 +84,7 @@ _PLAYGROUND_TASKS = {
 
 TASKS: dict[str, TaskSpec] = {
   # tapjax's own suite, checked against dm_control (adding a task: tapjax/ports/__init__.py).
-  name: TaskSpec(name, port.obs_dim, port.action_dim, "tapjax")
+  name: TaskSpec(name, port.obs_dim, port.action_dim, "tapjax", port.compiler_options)
   for name, port in ports.PORTS.items()
 } | {
   PLAYGROUND_PREFIX + _snake(name): TaskSpec(name, obs, act)
@@ -101,9 +102,21 @@ def task_spec(task: str) -> TaskSpec:
   paper task it cannot simulate, else the valid names."""
   if task in UNAVAILABLE:
     raise TapjaxError(f"--task {task} is not available: {UNAVAILABLE[task]}")
+  if task not in TASKS and task.startswith(ports.METAWORLD_PREFIX):
+    ported = sorted(t for t in TASKS if t.startswith(ports.METAWORLD_PREFIX))
+    raise TapjaxError(
+      f"Meta-World task {task!r} is not ported; ported Meta-World tasks: {', '.join(ported)}"
+    )
   if task not in TASKS:
     raise TapjaxError(f"unknown task {task!r}; valid tasks: {', '.join(sorted(TASKS))}")
   return TASKS[task]
+
+
+def jit(task: str, fun: Any, **kwargs: Any) -> Any:
+  """``jax.jit(fun, **kwargs)`` with the XLA options ``task`` needs (``TaskSpec``); every
+  program that steps or resets ``task``'s environment is compiled through this."""
+  options = dict(task_spec(task).compiler_options)
+  return jax.jit(fun, compiler_options=options or None, **kwargs)
 
 
 # What mujoco/mjx/warp/__init__.py prints (a bare print to stdout, when mujoco.mjx is first
@@ -191,6 +204,9 @@ class StepInfo(NamedTuple):
   fault: chex.Array  # [] bool, physics fault: the env was reset
   truncated: chex.Array  # [] bool, time limit reached: the env was reset
   episode_return: chex.Array  # [] return of the episode that just ended (else 0)
+  # [] bool, the task's own success test on the stepped state (Meta-World's
+  # ``metrics["success"]``); None for a task without one (the Control Suite's).
+  success: chex.Array | None = None
 
 
 class Env(NamedTuple):
@@ -243,6 +259,7 @@ def make_env(task: str, episode_length: int = 1000) -> Env:
       fault=fault,
       truncated=truncated,
       episode_return=jnp.where(truncated, episode_return, 0.0),
+      success=(nxt.metrics["success"] > 0) & ~fault if "success" in nxt.metrics else None,
     )
     return new_state, transition, info
 

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from tapjax import envs
 from tapjax.networks import MLP
 
 
@@ -156,5 +157,5 @@ def fit_mc_heuristic(config: Any, env, act, snapshots: Any) -> tuple[Any, Any, n
     return fit(flat(obs), flat(g), flat(weight).astype(jnp.float32), k_fit)
 
   seeds = jnp.arange(config.seed, config.seed + config.seeds, dtype=jnp.int32)
-  params, loss = jax.jit(jax.vmap(per_seed))(snapshots, seeds)
+  params, loss = envs.jit(config.task, jax.vmap(per_seed))(snapshots, seeds)
   return apply, params, np.asarray(loss)

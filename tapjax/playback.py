@@ -126,16 +126,22 @@ def restore_train_state(
   return checkpoint.restore(run_dir / "checkpoints", step, like, without_buffers=without_buffers)
 
 
-def evaluate_returns(config: TrainConfig, actor_params: Any, episodes: int) -> np.ndarray:
-  """Returns [seeds, episodes] of every seed's actor (leaves [seeds, ...]) by the run's own
-  evaluation, batched over seeds as the trainer batches it."""
-  from tapjax.envs import make_env
+def evaluate_episodes(config: TrainConfig, actor_params: Any, episodes: int) -> dict[str, Any]:
+  """Every seed's actor (leaves [seeds, ...]) scored by the run's own evaluation, batched over
+  seeds as the trainer batches it: ``{"return": [seeds, episodes]}``, with ``"success"`` for a
+  task that has a success test (``tapjax.evaluate.make_evaluate``)."""
+  from tapjax.envs import jit, make_env
   from tapjax.evaluate import make_evaluate
 
   env = make_env(config.task, config.episode_length)
   evaluate = make_evaluate(env, priors.prior_agent(config).act, episodes)
-  returns = jax.jit(jax.vmap(evaluate))(actor_params, sweep.member_seeds(config))
-  return np.asarray(jax.device_get(returns))
+  scores = jit(config.task, jax.vmap(evaluate))(actor_params, sweep.member_seeds(config))
+  return {k: np.asarray(v) for k, v in jax.device_get(scores).items()}
+
+
+def evaluate_returns(config: TrainConfig, actor_params: Any, episodes: int) -> np.ndarray:
+  """``evaluate_episodes``'s returns, [seeds, episodes]."""
+  return evaluate_episodes(config, actor_params, episodes)["return"]
 
 
 def rollout(env, act, actor_params: Any, key: chex.Array) -> tuple[Any, chex.Array, chex.Array]:
@@ -157,13 +163,13 @@ def rollout(env, act, actor_params: Any, key: chex.Array) -> tuple[Any, chex.Arr
 def first_episode(config: TrainConfig, actor_params: Any, seed: int, episodes: int):
   """Episode 0 of ``make_evaluate``'s ``episodes`` for run seed ``seed`` (its initial state):
   the host-side list of Playground states while it scores, and its return."""
-  from tapjax.envs import make_env
+  from tapjax.envs import jit, make_env
   from tapjax.evaluate import eval_keys
 
   env = make_env(config.task, config.episode_length)
   key = eval_keys(seed, episodes)[0]
   act = priors.prior_agent(config).act
-  episode = jax.jit(functools.partial(rollout, env, act))(actor_params, key)
+  episode = jit(config.task, functools.partial(rollout, env, act))(actor_params, key)
   pipelines, rewards, alive = jax.device_get(episode)
   trajectory = [jax.tree.map(lambda x, t=t: x[t], pipelines) for t in range(int(alive.sum()))]
   return trajectory, float(rewards.sum())
@@ -294,14 +300,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     video = check_video(args, load_task(config.task).mj_model)
   policy = load_policy(run_dir, config, step)
   seed = config.seed + args.seed
-  returns = evaluate_returns(config, policy.actor_params, episodes)[args.seed]
+  scores = evaluate_episodes(config, policy.actor_params, episodes)
+  returns = scores["return"][args.seed]
+  success = scores["success"][args.seed] if "success" in scores else None
   mean = float(returns.mean())
   print(
     f"{run_dir}: {config.algo} {config.shaping} {config.task}, seed {seed}, step {step}, "
     f"{policy.source}"
   )
   for i, r in enumerate(returns):
-    print(f"episode {i}: {float(r):.3f}")
+    print(
+      f"episode {i}: {float(r):.3f}" + ("" if success is None else f", success {int(success[i])}")
+    )
   logged = logged_return(run_dir, step, seed)
   n = config.eval_episodes
   same = (
@@ -309,6 +319,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
   )
   print(f"mean over {episodes} episodes: {mean:.3f}{same}")
   result = {"step": step, "seed": seed, "source": policy.source, "returns": returns, "mean": mean}
+  if success is not None:
+    result["success_rate"] = float(success.mean())
+    print(f"success rate: {int(success.sum())} of {episodes} episodes")
   if video is not None:
     params = jax.tree.map(lambda x: x[args.seed], policy.actor_params)
     trajectory, ret = first_episode(config, params, seed, episodes)

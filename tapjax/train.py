@@ -358,13 +358,17 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
     board = Board([(g.out, g.members) for g in groups], step if resume else None)
 
   def do_eval(states, step):
-    returns = np.asarray(jax.device_get(compiled.evaluate(states)))  # [members, episodes]
+    scores = jax.device_get(compiled.evaluate(states))  # {"return": [members, episodes], ...}
+    returns = np.asarray(scores["return"])
+    success = scores.get("success")  # Meta-World's: the fraction of episodes that succeeded
     w = wall()
     if board is not None:
       board.evaluation(step, returns.mean(axis=1))
     for g, group in enumerate(groups):
       for m in range(group.members.start, group.members.stop):
         row = {"step": step, "seed": int(seeds[m]), "return": float(returns[m].mean())}
+        if success is not None:
+          row["success"] = float(np.asarray(success[m]).mean())
         evals[g].append(row | {"wall_time": round(w, 2)})
     return float(returns.mean())
 

@@ -13,6 +13,7 @@ over devices by ``compile_trainer``) matches the same config and seed trained al
 from __future__ import annotations
 
 import ctypes
+import functools
 from typing import Any, NamedTuple
 
 import chex
@@ -21,8 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from tapjax import envs, shaping, sweep
 from tapjax import replay as replay_lib
-from tapjax import shaping, sweep
 from tapjax.agents import make_agent, make_agent_networks
 from tapjax.config import TrainConfig, check_resolved
 from tapjax.envs import EnvState, make_env
@@ -255,13 +256,14 @@ def compile_trainer(trainer: Trainer, mesh: Any = None) -> CompiledTrainer:
   """Jits the vmapped functions; with ``mesh`` (``tapjax.parallel.make_mesh``) each device
   runs its slice of the members: no member reads another's, so XLA's partitioner splits the
   batch without communication."""
+  task = trainer.config.task
   if mesh is None:
-    jit = jax.jit
+    jit = functools.partial(envs.jit, task)
   else:
     sharded = member_sharding(mesh)
 
     def jit(f, **kwargs):
-      return jax.jit(f, in_shardings=sharded, out_shardings=sharded, **kwargs)
+      return envs.jit(task, f, in_shardings=sharded, out_shardings=sharded, **kwargs)
 
   return CompiledTrainer(
     init=jit(jax.vmap(trainer.init)),

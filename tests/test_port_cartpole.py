@@ -142,7 +142,7 @@ def test_registry_and_sizes():
     name = f"cartpole_{task}"
     spec = TASKS[name]
     assert spec.source == "tapjax" and spec.playground_name == name
-    assert (spec.obs_dim, spec.action_dim) == (5, 1) == ports.PORTS[name][2:]
+    assert (spec.obs_dim, spec.action_dim) == (5, 1) == ports.PORTS[name][2:4]
     port = load_task(name)
     assert isinstance(port, cartpole.Cartpole)
     assert (port.swing_up, port.sparse) == ("swingup" in task, "sparse" in task)

@@ -105,7 +105,7 @@ def test_registry_and_sizes():
     name = f"finger_{task}"
     spec = TASKS[name]
     assert spec.source == "tapjax" and spec.playground_name == name
-    assert (spec.obs_dim, spec.action_dim) == SIZES[task] == ports.PORTS[name][2:]
+    assert (spec.obs_dim, spec.action_dim) == SIZES[task] == ports.PORTS[name][2:4]
     port = load_task(name)
     assert isinstance(port, finger.Finger)
     assert (port.observation_size, port.action_size) == SIZES[task]

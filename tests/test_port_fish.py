@@ -125,7 +125,7 @@ def test_registry_and_sizes():
   for name, (obs_dim, action_dim) in SIZES.items():
     spec = TASKS[name]
     assert spec.source == "tapjax" and spec.playground_name == name
-    assert (spec.obs_dim, spec.action_dim) == (obs_dim, action_dim) == ports.PORTS[name][2:]
+    assert (spec.obs_dim, spec.action_dim) == (obs_dim, action_dim) == ports.PORTS[name][2:4]
     port = load_task(name)
     assert isinstance(port, fish.Fish) and port.swim == (name == "fish_swim")
     assert (port.observation_size, port.action_size) == (obs_dim, action_dim)  # traced only

@@ -120,7 +120,7 @@ def test_registry_and_sizes():
     name = f"hopper_{task}"
     spec = TASKS[name]
     assert spec.source == "tapjax" and spec.playground_name == name
-    assert (spec.obs_dim, spec.action_dim) == (15, 4) == ports.PORTS[name][2:]
+    assert (spec.obs_dim, spec.action_dim) == (15, 4) == ports.PORTS[name][2:4]
     port = load_task(name)
     assert isinstance(port, hopper.Hopper) and port._hopping is hopping
   assert (port.observation_size, port.action_size) == (15, 4)

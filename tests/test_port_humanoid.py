@@ -140,7 +140,7 @@ def test_registry_and_sizes():
     name = f"humanoid_{task}"
     spec = TASKS[name]
     assert spec.source == "tapjax" and spec.playground_name == name
-    assert (spec.obs_dim, spec.action_dim) == (67, 21) == ports.PORTS[name][2:]
+    assert (spec.obs_dim, spec.action_dim) == (67, 21) == ports.PORTS[name][2:4]
     assert ports.PORTS[name][:2] == ("humanoid", task)
   port = load_task("humanoid_run")
   assert isinstance(port, humanoid.Humanoid)

@@ -101,7 +101,7 @@ def test_registry_and_sizes():
   for name in ("quadruped_walk", "quadruped_run"):
     spec = TASKS[name]
     assert spec.source == "tapjax" and spec.playground_name == name
-    assert (spec.obs_dim, spec.action_dim) == (78, 12) == ports.PORTS[name][2:]
+    assert (spec.obs_dim, spec.action_dim) == (78, 12) == ports.PORTS[name][2:4]
   port = load_task("quadruped_run")
   assert isinstance(port, quadruped.Quadruped)
   assert (port.observation_size, port.action_size) == (78, 12)

@@ -116,7 +116,7 @@ def test_registry_and_sizes():
     name = f"walker_{task}"
     spec = TASKS[name]
     assert spec.source == "tapjax" and spec.playground_name == name
-    assert (spec.obs_dim, spec.action_dim) == (24, 6) == ports.PORTS[name][2:]
+    assert (spec.obs_dim, spec.action_dim) == (24, 6) == ports.PORTS[name][2:4]
     port = load_task(name)
     assert isinstance(port, walker.Walker) and port._move_speed == TASK_SPEEDS[task]
   assert (port.observation_size, port.action_size) == (24, 6)

@@ -24,6 +24,18 @@ class PortSpec(NamedTuple):
   factory: str  # a function of that module: () -> base.DmControlEnv
   obs_dim: int
   action_dim: int
+  # XLA options for every program that runs this task (``tapjax.envs.jit``), as (name, value)
+  # pairs: a model that XLA:CPU's defaults compile badly gets its fix here, per task.
+  compiler_options: tuple[tuple[str, Any], ...] = ()
+
+
+# XLA:CPU's fusion emitters (its default since jax 0.5) emit a deep elementwise fusion
+# element by element and recompute the subexpressions its elements share. The Sawyer arm's
+# kinematic chain is 13 bodies deep, and MJX's kinematics on it became fusions whose emitted
+# code ran 415 ms per call (jit(mjx.kinematics), one env) against 0.81 ms with the legacy
+# emitters (experiments/metaworld_reach/PORT_NOTES.md, section 7). The shallow DMC models do
+# not need it: on humanoid_walk the legacy emitters cut compile by ~25% but train ~10% slower.
+LEGACY_FUSION_EMITTERS = (("xla_cpu_use_fusion_emitters", False),)
 
 
 PORTS: dict[str, PortSpec] = {
@@ -38,6 +50,9 @@ PORTS: dict[str, PortSpec] = {
   "fish_swim": PortSpec("fish", "swim", 24, 5),
   "hopper_stand": PortSpec("hopper", "stand", 15, 4),
   "hopper_hop": PortSpec("hopper", "hop", 15, 4),
+  "metaworld_reach": PortSpec(
+    "metaworld_reach", "reach", 39, 4, LEGACY_FUSION_EMITTERS
+  ),  # Meta-World's reach-v3
   "humanoid_stand": PortSpec("humanoid", "stand", 67, 21),
   "humanoid_walk": PortSpec("humanoid", "walk", 67, 21),
   "humanoid_run": PortSpec("humanoid", "run", 67, 21),
@@ -47,6 +62,10 @@ PORTS: dict[str, PortSpec] = {
   "walker_walk": PortSpec("walker", "walk", 24, 6),
   "walker_run": PortSpec("walker", "run", 24, 6),
 }
+
+
+METAWORLD_PREFIX = "metaworld_"
+"""tapjax's Meta-World tasks: ``metaworld_<task>`` is Meta-World's ``<task>-v3``."""
 
 
 def load(name: str) -> Any:
