@@ -367,3 +367,10 @@ def test_evaluation_reports_success_for_a_task_with_a_success_test():
     assert scores["return"].shape == (3,)
     if has_success:
       assert scores["success"].shape == (3,) and scores["success"].dtype == jnp.bool_
+
+
+def test_render_draws_a_frame_of_a_state(stepper):
+  """``render`` (for ``tapjax eval --video``) draws Meta-World's own model at a state's pose."""
+  state = jax.tree.map(lambda x: x[0], stepper.state.pipeline)
+  (frame,) = load_task(TASK).render([state], height=48, width=64)
+  assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8 and frame.std() > 0

@@ -181,6 +181,10 @@ class DmControlEnv(Env):
   def mjx_model(self) -> mjx.Model:
     return self._mjx_model
 
+  def render_model(self) -> mujoco.MjModel:
+    """The native model frames are rendered on: by default the task's XML."""
+    return mujoco.MjModel.from_xml_path(self.xml_path)
+
   def prepare_render(self, model: mujoco.MjModel, state: State) -> None:
     """Sets what a task draws per episode into ``model`` before a frame (e.g. a target's
     position); by default nothing."""
@@ -193,8 +197,8 @@ class DmControlEnv(Env):
     camera: str | int | None = None,
   ) -> list[np.ndarray]:
     """RGB frames [height, width, 3] uint8 of ``trajectory`` (states of one env), rendered by
-    native MuJoCo at each state's qpos/qvel."""
-    model = mujoco.MjModel.from_xml_path(self.xml_path)
+    native MuJoCo at each state's qpos/qvel (and mocap pose)."""
+    model = self.render_model()
     data = mujoco.MjData(model)
     frames = []
     with mujoco.Renderer(model, height=height, width=width) as renderer:
@@ -204,6 +208,8 @@ class DmControlEnv(Env):
         data.qpos[:], data.qvel[:] = np.asarray(d.qpos), np.asarray(d.qvel)
         if model.na:
           data.act[:] = np.asarray(d.act)
+        if model.nmocap:
+          data.mocap_pos[:], data.mocap_quat[:] = np.asarray(d.mocap_pos), np.asarray(d.mocap_quat)
         mujoco.mj_forward(model, data)
         renderer.update_scene(data, camera=-1 if camera is None else camera)
         frames.append(renderer.render())

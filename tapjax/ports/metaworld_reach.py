@@ -377,21 +377,9 @@ class MetaWorldReach(DmControlEnv):
     """The goal site at this episode's goal (Meta-World sets ``model.site("goal").pos``)."""
     model.site_pos[model.site("goal").id] = np.asarray(state.info["goal"])
 
-  def render(self, trajectory, height=240, width=320, camera=None):
-    """Native MuJoCo frames with each state's mocap pose too (the base sets qpos/qvel)."""
-    model = metaworld_model()
-    data = mujoco.MjData(model)
-    frames = []
-    with mujoco.Renderer(model, height=height, width=width) as renderer:
-      for state in trajectory:
-        self.prepare_render(model, state)
-        d: Any = state.pipeline_state
-        data.qpos[:], data.qvel[:] = np.asarray(d.qpos), np.asarray(d.qvel)
-        data.mocap_pos[:], data.mocap_quat[:] = np.asarray(d.mocap_pos), np.asarray(d.mocap_quat)
-        mujoco.mj_forward(model, data)
-        renderer.update_scene(data, camera=-1 if camera is None else camera)
-        frames.append(renderer.render())
-    return frames
+  def render_model(self) -> mujoco.MjModel:
+    """Meta-World's own model (with its weld edit), which the frames are rendered on."""
+    return metaworld_model()
 
 
 def reach() -> MetaWorldReach:
