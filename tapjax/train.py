@@ -79,17 +79,19 @@ def _groups(config: TrainConfig, out: Path | None) -> list[_Group]:
   ]
 
 
-def _check_out(config: TrainConfig) -> None:
+def _check_out(config: TrainConfig) -> bool:
   """Refuses a ``--out`` that cannot hold this new run, before any work (a prior loaded, a
-  HuRL-MC heuristic fit, a compile)."""
+  HuRL-MC heuristic fit, a compile). Returns whether it holds files (to replace: --overwrite)."""
   if config.out is None:
-    return
+    return False
   out = check_out_dir(config.out)
-  if out.exists() and any(out.iterdir()) and not config.overwrite:
+  occupied = out.exists() and any(out.iterdir())
+  if occupied and not config.overwrite:
     raise TapjaxError(
       f"--out {out} already exists and is not empty; pass --overwrite to replace it, "
       "or --resume to continue it"
     )
+  return occupied
 
 
 def _write_configs(config: TrainConfig, out: Path) -> None:
@@ -105,9 +107,8 @@ def _write_configs(config: TrainConfig, out: Path) -> None:
 def _prepare_out(config: TrainConfig) -> Path | None:
   if config.out is None:
     return None
-  _check_out(config)
   out = Path(config.out)
-  if out.exists() and any(out.iterdir()):  # with --overwrite
+  if _check_out(config):  # with --overwrite
     shutil.rmtree(out)
   out.mkdir(parents=True, exist_ok=True)
   _write_configs(config, out)
