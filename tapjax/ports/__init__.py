@@ -29,12 +29,13 @@ class PortSpec(NamedTuple):
   compiler_options: tuple[tuple[str, Any], ...] = ()
 
 
-# XLA:CPU's fusion emitters (its default since jax 0.5) emit a deep elementwise fusion
-# element by element and recompute the subexpressions its elements share. The Sawyer arm's
-# kinematic chain is 13 bodies deep, and MJX's kinematics on it became fusions whose emitted
-# code ran 415 ms per call (jit(mjx.kinematics), one env) against 0.81 ms with the legacy
-# emitters (experiments/metaworld_reach/PORT_NOTES.md, section 7). The shallow DMC models do
-# not need it: on humanoid_walk the legacy emitters cut compile by ~25% but train ~10% slower.
+# XLA:CPU's fusion emitters (the default of the jaxlib in requirements.lock) emit a deep
+# elementwise fusion element by element and recompute the subexpressions its elements share.
+# The Sawyer arm's kinematic chain is 13 bodies deep, and MJX's kinematics on it became fusions
+# whose emitted code ran 415 ms per call (jit(mjx.kinematics), one env) against 0.81 ms with
+# the legacy emitters (experiments/metaworld_reach/PORT_NOTES.md, section 7). The shallow DMC
+# models do not need it: on humanoid_walk the legacy emitters cut compile by ~25% but train
+# ~10% slower.
 LEGACY_FUSION_EMITTERS = (("xla_cpu_use_fusion_emitters", False),)
 
 
@@ -50,9 +51,8 @@ PORTS: dict[str, PortSpec] = {
   "fish_swim": PortSpec("fish", "swim", 24, 5),
   "hopper_stand": PortSpec("hopper", "stand", 15, 4),
   "hopper_hop": PortSpec("hopper", "hop", 15, 4),
-  "metaworld_reach": PortSpec(
-    "metaworld_reach", "reach", 39, 4, LEGACY_FUSION_EMITTERS
-  ),  # Meta-World's reach-v3
+  # Meta-World's reach-v3 (tapjax/ports/metaworld_reach.py), not a Control Suite task.
+  "metaworld_reach": PortSpec("metaworld_reach", "reach", 39, 4, LEGACY_FUSION_EMITTERS),
   "humanoid_stand": PortSpec("humanoid", "stand", 67, 21),
   "humanoid_walk": PortSpec("humanoid", "walk", 67, 21),
   "humanoid_run": PortSpec("humanoid", "run", 67, 21),
