@@ -2,8 +2,8 @@
 # set HERE, ARMS, CORE, FLAGS and STEPS, and cd to the repository root first).
 #
 # Layout (experiments/layout_2core): one single-threaded process per arm, each pinned to its
-# core and niced so that other work on the machine goes first. Each arm's run directory is
-# $HERE/runs/<arm>; its checkpoints (git-ignored) let `start` continue it in a later session
+# core and niced (NICE, default 19) so that other work on the machine goes first. Each arm's
+# run directory is $HERE/runs/<arm>; its checkpoints (git-ignored) let `start` continue it in a later session
 # (--resume); its CSVs are committed at the end of every stage.
 case ${1:-} in
   start)
@@ -30,7 +30,7 @@ case ${1:-} in
         args=("${FLAGS[@]}" --shaping "$arm" --out "$HERE/runs/$arm")
       fi
       echo "$(date -u +%FT%TZ) start: tapjax train ${args[*]}" >> "$HERE/runs/$arm.log"
-      XLA_FLAGS="--xla_cpu_multi_thread_eigen=false" nohup nice -n 19 taskset -c "${CORE[$arm]}" \
+      XLA_FLAGS="--xla_cpu_multi_thread_eigen=false" nohup nice -n "${NICE:-19}" taskset -c "${CORE[$arm]}" \
         .venv/bin/tapjax train "${args[@]}" >> "$HERE/runs/$arm.log" 2>&1 &
       echo "$arm: started on core ${CORE[$arm]} (log $HERE/runs/$arm.log)"
     done ;;
