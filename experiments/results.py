@@ -97,7 +97,7 @@ def redraw_run_curves() -> list[Path]:
   """Each committed run's learning_curve.png, drawn as tapjax train draws it now (the older
   ones had t-intervals), from its evals.csv and config.json."""
   from tapjax import plotting
-  from tapjax.train import _read_csv
+  from tapjax.rundir import read_csv
 
   redrawn = []
   for png in sorted((ROOT / "experiments").glob("*/run*/**/learning_curve.png")):
@@ -107,7 +107,7 @@ def redraw_run_curves() -> list[Path]:
     config = read_saved(json.loads((run / "config.json").read_text()))
     label = config["shaping"]
     plotting.run_plot(
-      {label: _read_csv(run / "evals.csv")}, png, config["algo"], config["task"],
+      {label: read_csv(run / "evals.csv")}, png, config["algo"], config["task"],
       config["episode_length"],
     )  # fmt: skip
     redrawn.append(png)

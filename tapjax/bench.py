@@ -79,7 +79,8 @@ from typing import Any
 
 import numpy as np
 
-from tapjax.config import ALGOS, MATMUL_DTYPES, METHODS, TrainConfig, resolve
+from tapjax.choices import ALGOS, MATMUL_DTYPES, SHAPINGS
+from tapjax.config import TrainConfig, resolve
 from tapjax.errors import TapjaxError, check_out_dir
 
 # ----------------------------------------------------------------------------- FLOP counts
@@ -113,7 +114,7 @@ def jaxpr_matmul_flops(jaxpr: Any) -> float:
 def update_flops(trainer: Any, prior_params: Any = None) -> float:
   """Matmul FLOPs of one ``trainer.update_step`` per seed, counted in its jaxpr (so every
   network pass the step really runs, shaping included, and nothing it does not): the actor
-  step amortised over ``policy_freq`` (the mean of a step with and without it). Count a
+  step amortised over the agent's schedule (the mean over its ``period`` of updates). Count a
   bfloat16 trainer on its float32 twin: it runs the same matmuls, but its jaxpr also holds
   gradient matmuls that XLA drops unused (its custom VJP returns both of a layer's)."""
   import jax
@@ -131,14 +132,14 @@ def update_flops(trainer: Any, prior_params: Any = None) -> float:
   )
   key = jax.ShapeDtypeStruct((2,), np.uint32)
 
-  def count(update_actor: bool) -> float:
+  def count(index: int) -> float:
     def step(ts, hp, buf, st, k1, k2):
-      return trainer.update_step(ts, hp, buf, st, k1, k2, update_actor)
+      return trainer.update_step(ts, hp, buf, st, k1, k2, index)
 
     return jaxpr_matmul_flops(jax.make_jaxpr(step)(ts, hp, ts.replay, stage, key, key).jaxpr)
 
-  d = config.policy_freq
-  return (count(True) + (d - 1) * count(False)) / d
+  d = trainer.agent.period
+  return sum(count(j) for j in range(d)) / d
 
 
 # ----------------------------------------------------------------------------- timing
@@ -512,9 +513,10 @@ def bench_prior(config: TrainConfig, prior_dir: str | None) -> tuple[Any, str]:
 def update_program(
   config: TrainConfig, seeds: int, n: int = 20, prior: Any = None
 ) -> tuple[Program, float]:
-  """The trainer's own ``update_step``, ``n`` per jitted call (actor every ``policy_freq``),
-  of ``seeds`` seeds on a full buffer of ``config.batch_size * 64`` random rows (extra columns
-  uniform in [0, 100], the range of DMC returns); its helper fills the buffers. Returns it
+  """The trainer's own ``update_step``, ``n`` per jitted call (whole periods of the agent's
+  schedule: TD3's actor every ``policy_freq``), of ``seeds`` seeds on a full buffer of
+  ``config.batch_size * 64`` random rows (extra columns uniform in [0, 100], the range of DMC
+  returns); its helper fills the buffers. Returns it
   (work: seed-updates per call) and its matmul FLOPs per seed-update (``update_flops``)."""
   import jax
   import jax.numpy as jnp
@@ -559,15 +561,14 @@ def update_program(
 
     def period(carry, _):
       ts, key = carry
-      for j in range(config.policy_freq):
+      for j in range(trainer.agent.period):
         key, k_sample, k_update = jax.random.split(key, 3)
-        last = j == config.policy_freq - 1
-        agent, _ = trainer.update_step(ts, hp, buffer, stage, k_sample, k_update, last)
+        agent, _ = trainer.update_step(ts, hp, buffer, stage, k_sample, k_update, j)
         ts = ts.replace(agent=agent)
       return (ts, key), None
 
     carry = (ts.replace(replay=None), ts.key)
-    (ts, key), _ = jax.lax.scan(period, carry, None, length=n // config.policy_freq)
+    (ts, key), _ = jax.lax.scan(period, carry, None, length=n // trainer.agent.period)
     return ts.replace(replay=buffer, key=key)
 
   seeds_arr = np.arange(seeds, dtype=np.int32)
@@ -615,15 +616,13 @@ def e2e_program(
   seed-steps per call) and its members and devices."""
   import jax
 
-  from tapjax import parallel, sweep
-  from tapjax.trainer import compile_trainer, make_trainer
+  from tapjax.plan import make_plan
+  from tapjax.trainer import compile_trainer
 
   config = resolve(config)
-  prior, _ = bench_prior(config, prior_dir)
-  seeds, hp = sweep.member_seeds(config), sweep.hparams(config)
-  prior_params = None if prior is None else sweep.per_member(prior.params, config)
-  mesh = parallel.make_mesh(config.devices, len(seeds))
-  compiled = compile_trainer(make_trainer(config, prior), mesh)
+  plan = make_plan(config, bench_prior(config, prior_dir)[0])
+  seeds, hp, prior_params, mesh = plan.seeds, plan.hp, plan.prior_params, plan.mesh()
+  compiled = compile_trainer(plan.trainer, mesh)
 
   def lower_chunk():  # ahead of time, before the buffers exist, as ``tapjax.train.run`` does
     return compiled.train_chunk.lower(jax.eval_shape(compiled.init, seeds, prior_params), hp)
@@ -940,7 +939,7 @@ def _validated(config: TrainConfig, args: argparse.Namespace) -> TrainConfig:
   """``config`` resolved and checked as a run of it would be (for a method that needs a
   prior, with ``--prior`` or the random one standing in for it)."""
   from tapjax import shaping
-  from tapjax.config import validate
+  from tapjax.validation import validate
 
   config = resolve(config)
   needs = shaping.get(config.shaping).needs_prior
@@ -954,13 +953,13 @@ def _run_spec(text: str, flag: str) -> tuple[str, str, int]:
   if (
     len(parts) != 3
     or parts[0] not in ALGOS
-    or parts[1] not in METHODS
+    or parts[1] not in SHAPINGS
     or not parts[2].isdigit()
     or int(parts[2]) < 1
   ):
     raise TapjaxError(
       f"{flag} {text}: expected ALGO:SHAPING:SEEDS with ALGO one of {', '.join(ALGOS)}, SHAPING "
-      f"one of {', '.join(METHODS)} and SEEDS a positive integer, e.g. td3:tap-self:10"
+      f"one of {', '.join(SHAPINGS)} and SEEDS a positive integer, e.g. td3:tap-self:10"
     )
   return parts[0], parts[1], int(parts[2])
 
@@ -988,7 +987,7 @@ def _parser() -> argparse.ArgumentParser:
     choices=ALGOS,
     help="update-only algos; default: td3 (--full: td3 d4pg)",
   )
-  parser.add_argument("--shapings", nargs="+", default=["base", "tap-self"], choices=list(METHODS))
+  parser.add_argument("--shapings", nargs="+", default=["base", "tap-self"], choices=list(SHAPINGS))
   parser.add_argument(
     "--matmul-dtypes",
     nargs="+",

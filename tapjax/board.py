@@ -12,7 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-LOG_DIR = "tensorboard"
+from tapjax import rundir
+
+LOG_DIR = rundir.TENSORBOARD
 
 
 class Board:

@@ -281,6 +281,35 @@ def restore(directory: Path, step: int, like: Any, without_buffers: bool = False
   return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(like), leaves)
 
 
+def restore_part(directory: Path, step: int, prefix: str, like: Any) -> Any:
+  """The part of checkpoint ``step`` under the tree path ``prefix`` (e.g.
+  ``.agent.target_params``), restored into ``like``'s structure (its paths below ``prefix``),
+  reading no other leaf: a run's target networks without building its train state or reading
+  its replay buffers. Shapes and dtypes are checked first, as ``restore`` does."""
+  named = [(prefix + name, leaf) for name, leaf in _named_leaves(like)]
+  item_dir = Path(directory) / str(step) / _ITEM
+  try:
+    stored = _stored_layout(item_dir, step)
+    if stored and all(_INDEX_KEY.fullmatch(k) for k in stored):
+      raise TapjaxError(
+        f"checkpoint {step} in {directory} is keyed by leaf index (written before tree paths): "
+        "its parts cannot be read alone; restore the whole train state (tapjax.checkpoint.restore)"
+      )
+    stored = {k: v for k, v in stored.items() if k.startswith(prefix)}
+    expected = {name: ocp.utils.to_shape_dtype_struct(leaf) for name, leaf in named}
+    _check_layout(str(directory), step, stored, expected, without_buffers=False)
+    target = {name: np.empty(leaf.shape, leaf.dtype) for name, leaf in expected.items()}
+    restored = ocp.PyTreeCheckpointer().restore(
+      item_dir.absolute(), args=ocp.args.PyTreeRestore(target, partial_restore=True)
+    )
+  except TapjaxError:
+    raise
+  except Exception as e:  # orbax raises many types; the user needs one line
+    raise DamagedCheckpoint(directory, step, f"cannot restore it: {_first_line(e)}") from e
+  leaves = [restored[name] for name, _ in named]
+  return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(like), leaves)
+
+
 def restore_latest(directory: Path, like: Any, without_buffers: bool = False) -> tuple[Any, int]:
   available = steps(directory)
   if not available:

@@ -152,7 +152,8 @@ def cmd_train(argv: list[str]) -> None:
       config = dataclasses.replace(config, out=resume)
     else:
       config = tyro.cli(TrainConfig, args=argv, prog="tapjax train", description=TRAIN_DESCRIPTION)
-      from tapjax.config import resolve, validate
+      from tapjax.config import resolve
+      from tapjax.validation import validate
 
       if dist["--preset"] is not None:
         from tapjax import presets
@@ -261,9 +262,43 @@ def cmd_eval(argv: list[str]) -> None:
 
 
 def cmd_report(argv: list[str]) -> None:
-  from tapjax.report import main as report_main
+  """``tapjax report RUN_DIR...`` (``tapjax.report``) or ``--ledger FILE`` (``tapjax.claims``)."""
+  import argparse
+  import shlex
 
-  report_main(argv)
+  from tapjax import claims, report, stats
+  from tapjax.errors import TapjaxError
+
+  parser = argparse.ArgumentParser(
+    prog="tapjax report", description=report.__doc__.split("\n\n")[0].split(": ", 1)[1]
+  )
+  parser.add_argument("runs", nargs="*", metavar="RUN_DIR")
+  parser.add_argument(
+    "--ledger", metavar="FILE", help="report the claims ledger FILE instead of RUN_DIRs"
+  )
+  parser.add_argument(
+    "--out", help="default: runs/report; with --ledger, the Markdown file (RESULTS.md beside it)"
+  )
+  parser.add_argument("--threshold", type=float, default=800.0, help="for steps to threshold")
+  parser.add_argument("--baseline", default="base", help="the variant compared against")
+  parser.add_argument("--reps", type=int, default=stats.REPS, help="bootstrap resamples")
+  parser.add_argument("--overwrite", action="store_true", help="replace an existing report")
+  parser.add_argument(
+    "--no-holm", action="store_true", help="leave p uncorrected (the ledger corrects its tests)"
+  )
+  args = parser.parse_args(argv)
+  if args.reps < 100:
+    raise TapjaxError(f"--reps {args.reps}: use at least 100 bootstrap resamples")
+  if bool(args.ledger) == bool(args.runs):
+    raise TapjaxError("give RUN_DIRs or --ledger FILE, not both or neither")
+  command = shlex.join(["tapjax", "report", *argv])
+  if args.ledger:
+    claims.ledger_report(args.ledger, args.out, args.reps, args.overwrite, command)
+    return
+  report.report(
+    args.runs, args.out or "runs/report", args.threshold, args.baseline, args.reps,
+    args.overwrite, command, holm=not args.no_holm,
+  )  # fmt: skip
 
 
 def cmd_maze(argv: list[str]) -> None:

@@ -1,4 +1,9 @@
-"""One typed, frozen run configuration; the CLI is generated from it (tyro)."""
+"""One typed, frozen run configuration; the CLI is generated from it (tyro).
+
+Plain data: the names it offers come from ``tapjax.choices`` and ``tapjax.tasks``, which import
+no implementation, and ``check_fields`` checks its fields alone. The whole check of a run (task,
+agent, shaping method, sweep) is ``tapjax.validation.validate``, beside what each part checks.
+"""
 
 from __future__ import annotations
 
@@ -9,23 +14,22 @@ from typing import Annotated, Any
 
 import tyro
 
+from tapjax import rundir
+from tapjax.choices import (
+  ALGOS,
+  DEFAULT_POLICY_FREQ,
+  HURL_HEURISTICS,
+  MATMUL_DTYPES,
+  SHAPINGS,
+  TAP_CRITICS,
+)
 from tapjax.errors import TapjaxError
-
-MATMUL_DTYPES = ("float32", "bfloat16")
-"""Input dtypes of the networks' matmuls (``TrainConfig.matmul_dtype``; ``tapjax.networks``)."""
-TAP_CRITICS = ("min", "q1")
-
-# The registries, so that `tapjax train --help` shows each enumerated flag's valid values (and a
-# new method or task appears there without touching this file). None of them imports this module.
-from tapjax.agents import ALGOS  # noqa: E402
-from tapjax.envs import PLAYGROUND_PREFIX, TASKS  # noqa: E402
+from tapjax.tasks import PLAYGROUND_PREFIX, TASKS
 
 CONFIG_FORMAT = 2
 """config.json's ``format``: 2 from tapjax's own Control Suite on, where a bare task name means
 its task; 1 (no ``format`` key) before it, when a bare name meant Playground's port, which
 ``TrainConfig.from_dict`` reads as ``playground/<task>`` so that a saved run keeps its task."""
-from tapjax.shaping import METHODS  # noqa: E402
-from tapjax.shaping.hurl import HEURISTICS as HURL_HEURISTICS  # noqa: E402
 
 
 def _choices(names) -> Any:
@@ -33,6 +37,14 @@ def _choices(names) -> Any:
   checked by ``validate``, so that a bad value is tapjax's one-line error (and library users get
   the same check)."""
   return tyro.conf.arg(metavar="{" + ",".join(names) + "}")
+
+
+def traced(default: float) -> Any:
+  """A field that may differ between the members of one run (``--sweep``): every program reads
+  it as one member's traced scalar (``hp``: agents in ``Agent.update`` and ``explore``, shaping
+  methods in ``ShapingInput.hp``), never from the config. Every other field is static: it fixes
+  the program's shapes or branches and is read from the config when the program is built."""
+  return dataclasses.field(default=default, metadata={"traced": True})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,7 +59,7 @@ class TrainConfig:
   ] = "cartpole_balance"
   algo: Annotated[str, _choices(ALGOS)] = "td3"
   """Base algorithm: td3 (paper Table 1) or d4pg (Table 2: categorical critic)."""
-  shaping: Annotated[str, _choices(METHODS)] = "tap-self"
+  shaping: Annotated[str, _choices(SHAPINGS)] = "tap-self"
   """Shaping method: base (none), tap-self (live target networks as potential), tap-same or
   tap-cross (frozen target networks of the --prior run, same task / another task), hurl
   (the HuRL baseline, its heuristic from the --prior run: see --hurl-heuristic) or dpbrs (the
@@ -80,25 +92,25 @@ class TrainConfig:
   batch_size: int = 256
   buffer_size: int = 1_000_000
   """Replay capacity per seed (allocated: min(buffer_size, steps), which holds the same data)."""
-  gamma: float = 0.99
-  tau: float = 0.005
+  gamma: float = traced(0.99)
+  tau: float = traced(0.005)
   """Polyak rate of the target networks."""
-  actor_lr: float = 1e-3
-  critic_lr: float = 1e-3
+  actor_lr: float = traced(1e-3)
+  critic_lr: float = traced(1e-3)
   hidden: tuple[int, ...] = (256, 256)
   """Hidden layer widths of actor and critic."""
   matmul_dtype: Annotated[str, _choices(MATMUL_DTYPES)] = "float32"
   """Input dtype of every network matmul: float32, or bfloat16 (inputs rounded to bfloat16,
   accumulated and returned in float32; params, optimiser, targets, losses and the replay stay
   float32). Fast on CPUs with AMX-BF16 or AVX512-BF16 and on GPUs/TPUs."""
-  expl_noise: float = 0.1
+  expl_noise: float = traced(0.1)
   """Std of the Gaussian exploration noise added to actions."""
-  policy_noise: float = 0.2
+  policy_noise: float = traced(0.2)
   """Std of the target policy smoothing noise."""
-  noise_clip: float = 0.5
+  noise_clip: float = traced(0.5)
   policy_freq: int = 0
   """Actor and target updates every this many critic updates; 0: the algo's own (TD3 2, D4PG 1)."""
-  shaping_scale: float = 1.0
+  shaping_scale: float = traced(1.0)
   """PBRS methods (tap-self, tap-same, tap-cross, dpbrs): the shaping term times this scale eta
   (BSRS's eta; 1: the paper's TAP; 0: Base's targets); no effect on base, refused for hurl."""
   tap_critic: Annotated[str, _choices(TAP_CRITICS)] = "min"
@@ -118,7 +130,7 @@ class TrainConfig:
   """Which saved step of the --prior run to use (0: its latest)."""
   prior_seed: int = -1
   """Prior seed index for every target seed; -1: target seed i uses prior seed (i+1) mod N."""
-  hurl_lambda0: float = 0.7
+  hurl_lambda0: float = traced(0.7)
   """hurl: initial mixing coefficient lam0 (paper's 'regularization factor' 0.7); lam anneals
   to 1, where HuRL is the base algorithm."""
   hurl_ls_rate: float = 1.0
@@ -162,6 +174,11 @@ class TrainConfig:
   it, oldest first (empty: the budget it was started with). Written by tapjax, not a flag;
   ``steps`` is the run's budget now (``tapjax.train``: what an extension keeps)."""
 
+  @classmethod
+  def traced_fields(cls) -> tuple[str, ...]:
+    """The fields marked ``traced`` (``tapjax.sweep.SWEEPABLE``), in definition order."""
+    return tuple(f.name for f in dataclasses.fields(cls) if f.metadata.get("traced"))
+
   @property
   def capacity(self) -> int:
     return min(self.buffer_size, self.steps)
@@ -188,7 +205,7 @@ def read_config(run_dir: Path, label: str) -> TrainConfig:
   """The config (unresolved) that ``run_dir``'s config.json holds, or a one-line
   ``TapjaxError`` beginning with ``label`` (``--resume D``, ``--prior D``, ``D``) that names
   the file and what it should be."""
-  path = Path(run_dir) / "config.json"
+  path = Path(run_dir) / rundir.CONFIG
   if not path.is_file():
     raise TapjaxError(f"{label}: no config.json there (not a tapjax run directory)")
   try:
@@ -215,9 +232,6 @@ def read_saved(data: dict[str, Any]) -> dict[str, Any]:
   return data
 
 
-DEFAULT_POLICY_FREQ = {"td3": 2, "d4pg": 1}
-
-
 def resolve(config: TrainConfig) -> TrainConfig:
   """Fills the fields whose default depends on the algorithm (``policy_freq=0``). Called once,
   where a config enters (``run``, the CLI, ``bench``); ``make_trainer`` takes the result."""
@@ -235,17 +249,15 @@ def check_resolved(config: TrainConfig) -> None:
     )
 
 
-def validate(config: TrainConfig) -> None:
-  """Raises a one-line ``TapjaxError`` naming the bad field and what is valid. The shaping
-  method's own flags are checked by its module (``tapjax.shaping.validate``)."""
-  from tapjax import shaping
-  from tapjax.envs import task_spec
-
-  task_spec(config.task)
+def check_fields(config: TrainConfig) -> None:
+  """Raises a one-line ``TapjaxError`` naming the bad field and what is valid, for the checks
+  that need nothing but the config; ``tapjax.validation.validate`` adds the task's, the agent's,
+  the shaping method's and the sweep's."""
   if config.algo not in ALGOS:
     raise TapjaxError(f"unknown algo {config.algo!r}; valid: {', '.join(ALGOS)}")
+  if config.shaping not in SHAPINGS:
+    raise TapjaxError(f"unknown shaping {config.shaping!r}; valid: {', '.join(SHAPINGS)}")
   check_resolved(config)
-  shaping.validate(config)
   if config.prior_seed < -1:
     raise TapjaxError(f"--prior-seed must be -1 or a seed index >= 0, got {config.prior_seed}")
   positive = (
@@ -314,26 +326,15 @@ def validate(config: TrainConfig) -> None:
       f"--n-step {config.n_step} must not exceed the replay capacity min(--buffer-size, "
       f"--steps) = {config.capacity}"
     )
-  if config.algo == "d4pg" and config.policy_freq != 1:
-    raise TapjaxError(
-      f"--algo d4pg updates actor and targets after every critic update; pass --policy-freq 1 "
-      f"(got {config.policy_freq})"
-    )
   k = config.chunk_steps
   if k > config.capacity:
     raise TapjaxError(
       f"--chunk-steps {k} must not exceed the replay capacity min(--buffer-size, --steps) = "
       f"{config.capacity}"
     )
-  if k % config.policy_freq:
-    raise TapjaxError(f"--chunk-steps {k} must be a multiple of --policy-freq {config.policy_freq}")
   for name in ("steps", "start_steps", "eval_every", "checkpoint_every", "potential_every"):
     if getattr(config, name) % k:
       raise TapjaxError(
         f"--{name.replace('_', '-')} {getattr(config, name)} must be a multiple of "
         f"--chunk-steps {k}"
       )
-  if config.sweep:
-    from tapjax import sweep
-
-    sweep.validate(config)

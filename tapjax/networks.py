@@ -19,7 +19,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from tapjax.config import MATMUL_DTYPES
+from tapjax.choices import MATMUL_DTYPES
 
 _torch_like = nn.initializers.variance_scaling(1.0 / 3.0, "fan_in", "uniform")
 

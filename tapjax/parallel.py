@@ -1,6 +1,6 @@
 """More hardware: the members sharded over local devices, and processes on several hosts.
 
-Devices: ``make_mesh`` lays a 1-D mesh (axis ``trainer.MEMBERS``) over local devices;
+Devices: ``make_mesh`` lays a 1-D mesh (axis ``MEMBERS``) over local devices;
 ``compile_trainer`` shards every array's member axis over it. A member count that the device
 count does not divide is refused rather than padded: a padded member costs as much as a real one
 and its outputs would be thrown away, and checkpoints would hold members that no run asked for.
@@ -45,10 +45,17 @@ def choose_devices(requested: int, members: int, available: int) -> int:
   return requested
 
 
+MEMBERS = "members"
+"""The device mesh axis that the members (grid points x seeds) are sharded over."""
+
+
+def member_sharding(mesh: Any) -> Any:
+  """Every array's leading (member) axis split over ``mesh``'s devices."""
+  return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(MEMBERS))
+
+
 def make_mesh(requested: int, members: int) -> Any:
   """A 1-D mesh over the chosen local devices, or None for one device (plain ``jit``)."""
-  from tapjax.trainer import MEMBERS
-
   local = jax.local_devices()
   n = choose_devices(requested, members, len(local))
   if n == 1:

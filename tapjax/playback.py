@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tapjax import checkpoint, priors, shaping, sweep
+from tapjax import checkpoint, priors, rundir, sweep
 from tapjax.config import TrainConfig
 from tapjax.errors import TapjaxError
 
@@ -60,8 +60,8 @@ def run_config(run_dir: Path) -> TrainConfig:
 def saved_steps(run_dir: Path) -> tuple[list[int], list[int]]:
   """The steps of the run's checkpoints and of its saved potentials."""
   return (
-    checkpoint.steps(run_dir / "checkpoints"),
-    checkpoint.steps(run_dir / priors.POTENTIALS_DIR),
+    checkpoint.steps(run_dir / rundir.CHECKPOINTS),
+    checkpoint.steps(run_dir / rundir.POTENTIALS),
   )
 
 
@@ -86,7 +86,7 @@ def load_policy(run_dir: Path, config: TrainConfig, step: int) -> Policy:
   in_checkpoints, _ = saved_steps(run_dir)
   if step not in in_checkpoints:
     targets, step = priors.restore_targets(run_dir, config, step)
-    return Policy(targets.actor, step, f"target actor of {priors.POTENTIALS_DIR}/{step}")
+    return Policy(targets.actor, step, f"target actor of {rundir.POTENTIALS}/{step}")
   check_intact(run_dir, step)
   states = restore_train_state(run_dir, config, step, without_buffers=True)
   return Policy(states.agent.actor_params, step, f"online actor of checkpoints/{step}")
@@ -97,7 +97,7 @@ def check_intact(run_dir: Path, step: int) -> None:
   it and the newest older one that reads, as the ``--step`` to give. Eval does not switch to
   it by itself: its returns, and the evals.csv row it compares them with, are those of the
   step asked for."""
-  directory = run_dir / "checkpoints"
+  directory = run_dir / rundir.CHECKPOINTS
   try:
     checkpoint.check_intact(directory, step)
   except checkpoint.DamagedCheckpoint as e:
@@ -117,13 +117,11 @@ def restore_train_state(
   ``config``): the state the trainer builds, its frozen prior (tap-same/cross/hurl) loaded as a
   resume does, restored leaf by path; the replay buffers left at their initial values if
   ``without_buffers``."""
-  from tapjax.trainer import make_trainer
+  from tapjax.plan import make_plan
 
-  prior = shaping.load_prior(config)
-  prior_params = None if prior is None else sweep.per_member(prior.params, config)
-  trainer = make_trainer(config, prior)
-  like = jax.eval_shape(jax.vmap(trainer.init), sweep.member_seeds(config), prior_params)
-  return checkpoint.restore(run_dir / "checkpoints", step, like, without_buffers=without_buffers)
+  like = make_plan(config).abstract_state()
+  directory = run_dir / rundir.CHECKPOINTS
+  return checkpoint.restore(directory, step, like, without_buffers=without_buffers)
 
 
 def evaluate_episodes(config: TrainConfig, actor_params: Any, episodes: int) -> dict[str, Any]:
@@ -252,7 +250,7 @@ def write_video(task: str, trajectory: list, video: Video) -> tuple[int, float]:
 
 def logged_return(run_dir: Path, step: int, seed: int) -> float | None:
   """The evals.csv return of ``seed`` at ``step`` (None if not logged)."""
-  path = run_dir / "evals.csv"
+  path = run_dir / rundir.EVALS
   if not path.exists():
     return None
   with path.open() as f:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from tapjax.errors import TapjaxError
+from tapjax.tasks import UNAVAILABLE, file_safe  # noqa: F401  (UNAVAILABLE: re-exported)
 
 
 class Budget(NamedTuple):
@@ -33,22 +34,6 @@ PAPER_BUDGETS: dict[str, Budget] = {
   "finger": Budget(1_000_000, 10_000),
 }
 """Steps per seed and evaluation interval by environment (the task name's first word)."""
-
-_NO_DOG = (
-  "MJX's JAX backend cannot simulate DeepMind's dog: mjx.put_model refuses its ({}, box) "
-  "collisions, and the model uses the noslip solver (noslip_iterations 4), which that backend "
-  "lacks (experiments/suite_ports/dog_check.py); MJX's Warp backend (GPU) or native MuJoCo "
-  "would simulate it"
-)
-UNAVAILABLE: dict[str, str] = {
-  "dog_stand": _NO_DOG.format("ellipsoid"),
-  "dog_walk": _NO_DOG.format("ellipsoid"),
-  "dog_trot": _NO_DOG.format("ellipsoid"),
-  "dog_run": _NO_DOG.format("ellipsoid"),
-  "dog_fetch": _NO_DOG.format("ellipsoid and cylinder"),
-}
-"""Tasks of the paper's environments that MJX cannot simulate, with what MJX said when given
-DeepMind's model (measured with mujoco-mjx 3.17: experiments/suite_ports/dog_check.py)."""
 
 PRESETS = ("paper",)
 CHECKPOINTS_PER_RUN = 10
@@ -92,8 +77,6 @@ def apply(preset: str, config, given: set[str]):
 def bench_files(task: str) -> list[Path]:
   """Where a benchmark of ``task`` may be: the newest ``make bench`` output, then the
   committed one."""
-  from tapjax.envs import file_safe
-
   committed = Path(__file__).parents[1] / "benchmarks"  # in a source checkout
   name = f"{file_safe(task)}.json"
   return [Path("runs/bench") / name, committed / name]

@@ -22,11 +22,15 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from tapjax import checkpoint
+from tapjax import checkpoint, rundir
+from tapjax.agents import make_agent, make_agent_networks
 from tapjax.config import TrainConfig, read_config, resolve
 from tapjax.errors import TapjaxError
+from tapjax.sweep import points
+from tapjax.tasks import task_spec
 
-POTENTIALS_DIR = "potentials"
+TARGETS_IN_CHECKPOINT = ".agent.target_params"
+"""Where a train state's target networks sit in its checkpoints (``tapjax.trainer.TrainState``)."""
 
 
 class Prior(NamedTuple):
@@ -44,7 +48,7 @@ class Prior(NamedTuple):
 def save_potential(run_dir: Path, step: int, target_params: Any) -> None:
   """Saves the target networks (all seeds) of a run at ``step``; all such saves are kept."""
   tree = {"actor": target_params.actor, "critic": target_params.critic}
-  checkpoint.save(Path(run_dir) / POTENTIALS_DIR, step, tree, keep=None)
+  checkpoint.save(Path(run_dir) / rundir.POTENTIALS, step, tree, keep=None)
 
 
 def seed_map(num_seeds: int, num_prior_seeds: int, prior_seed: int) -> tuple[int, ...]:
@@ -64,8 +68,6 @@ def read_run_config(run_dir: Path, label: str) -> TrainConfig:
   sweep's top directory). Errors begin with ``label`` (``--prior D``, or ``D``)."""
   config = resolve(read_config(run_dir, label))
   if config.sweep:
-    from tapjax.sweep import points
-
     raise TapjaxError(
       f"{label} is a --sweep run; pass one of its grid points, e.g. "
       f"{run_dir / points(config)[0].name}"
@@ -81,10 +83,8 @@ def prior_config(config: TrainConfig) -> tuple[Path, TrainConfig]:
 
 def check_compatible(config: TrainConfig, prior: TrainConfig) -> None:
   """Refuses a prior whose task differs in observation/action size (the paper's stated
-  limitation), then whatever the shaping method itself refuses (TAP-Same: another task;
-  TAP-Cross: the same task)."""
-  from tapjax import shaping
-  from tapjax.envs import task_spec
+  limitation). What the shaping method itself refuses (TAP-Same: another task; TAP-Cross: the
+  same task) its ``Entry.check_prior`` says (``tapjax.shaping.load_prior``)."""
 
   want, have = task_spec(config.task), task_spec(prior.task)
   if (want.obs_dim, want.action_dim) != (have.obs_dim, have.action_dim):
@@ -93,14 +93,10 @@ def check_compatible(config: TrainConfig, prior: TrainConfig) -> None:
       f"{have.action_dim}) but {config.task} has obs {want.obs_dim}, action {want.action_dim}; "
       "a prior needs equal observation and action sizes"
     )
-  shaping.get(config.shaping).check_prior(config, prior)
 
 
 def prior_agent(prior: TrainConfig):
   """The agent (networks and value function) of the run whose config is ``prior``."""
-  from tapjax.agents import make_agent, make_agent_networks
-  from tapjax.envs import task_spec
-
   spec = task_spec(prior.task)
   networks = make_agent_networks(prior, spec.obs_dim, spec.action_dim)
   return make_agent(prior, networks)
@@ -112,7 +108,7 @@ def restore_targets(run_dir: Path, prior: TrainConfig, step: int) -> tuple[Any, 
   agent = prior_agent(prior)
   keys = jax.random.split(jax.random.PRNGKey(0), prior.seeds)
   targets_like = jax.eval_shape(jax.vmap(agent.init), keys).target_params
-  pot_dir, ckpt_dir = run_dir / POTENTIALS_DIR, run_dir / "checkpoints"
+  pot_dir, ckpt_dir = run_dir / rundir.POTENTIALS, run_dir / rundir.CHECKPOINTS
   saved = checkpoint.steps(pot_dir)
   if saved and (step == 0 or step in saved):
     step = step or saved[-1]
@@ -121,13 +117,8 @@ def restore_targets(run_dir: Path, prior: TrainConfig, step: int) -> tuple[Any, 
     return type(targets_like)(actor=tree["actor"], critic=tree["critic"]), step
   in_ckpt = checkpoint.steps(ckpt_dir)
   if step == 0 and in_ckpt or step in in_ckpt:
-    from tapjax.train import make_trainer
-
     step = step or in_ckpt[-1]
-    trainer = make_trainer(prior)
-    seeds = np.arange(prior.seed, prior.seed + prior.seeds, dtype=np.int32)
-    states = checkpoint.restore(ckpt_dir, step, jax.eval_shape(jax.vmap(trainer.init), seeds))
-    return states.agent.target_params, step
+    return checkpoint.restore_part(ckpt_dir, step, TARGETS_IN_CHECKPOINT, targets_like), step
   available = sorted(set(saved) | set(in_ckpt))
   raise TapjaxError(
     f"--prior {run_dir} has no saved potential at step {step}; available steps: "
@@ -151,7 +142,8 @@ def value_function(config: TrainConfig) -> Any:
 def snapshot_steps(run_dir: Path, max_step: int = 0) -> list[int]:
   """The saved stages of a run (``potentials/``, else its checkpoints) up to ``max_step``
   (0: all)."""
-  saved = checkpoint.steps(run_dir / POTENTIALS_DIR) or checkpoint.steps(run_dir / "checkpoints")
+  saved = checkpoint.steps(run_dir / rundir.POTENTIALS)
+  saved = saved or checkpoint.steps(run_dir / rundir.CHECKPOINTS)
   return [s for s in saved if max_step == 0 or s <= max_step]
 
 

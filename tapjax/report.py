@@ -36,7 +36,6 @@ short is planned or running, and shows no result.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -46,9 +45,9 @@ from typing import Any
 
 import numpy as np
 
-from tapjax import plotting, stats
-from tapjax.envs import file_safe
+from tapjax import plotting, rundir, stats
 from tapjax.errors import TapjaxError, check_out_dir
+from tapjax.tasks import file_safe
 
 # Config fields that fix a seed's initial networks, random start-up actions and evaluation
 # states: runs that agree on them are compared seed by seed.
@@ -91,13 +90,13 @@ PART_FIELDS = ("seed", "seeds", "out")
 
 
 def _is_run(d: Path) -> bool:
-  return (d / "evals.csv").exists()
+  return (d / rundir.EVALS).exists()
 
 
 def _parts(d: Path) -> list[Path]:
   """The runs of a variant trained in parts: ``d`` has no config.json (a sweep's directory has
   one) and its subdirectories are runs named ``seeds-A-B``."""
-  if not d.is_dir() or _is_run(d) or (d / "config.json").exists():
+  if not d.is_dir() or _is_run(d) or (d / rundir.CONFIG).exists():
     return []
   runs = sorted(p for p in d.iterdir() if _is_run(p))
   return runs if runs and all(p.name.startswith("seeds-") for p in runs) else []
@@ -117,18 +116,16 @@ def _run_dirs(path: Path) -> list[Path]:
 
 
 def _config(d: Path) -> dict[str, Any]:
-  if not (d / "config.json").exists():
+  if not (d / rundir.CONFIG).exists():
     raise TapjaxError(f"{d} has an evals.csv but no config.json: not a tapjax run directory")
   from tapjax.config import read_saved
 
-  return read_saved(json.loads((d / "config.json").read_text()))
+  return read_saved(json.loads((d / rundir.CONFIG).read_text()))
 
 
 def _load_variant(d: Path) -> Variant:
-  from tapjax.train import _read_csv
-
   parts = _parts(d) or [d]
-  configs, rows = [_config(p) for p in parts], [_read_csv(p / "evals.csv") for p in parts]
+  configs, rows = [_config(p) for p in parts], [rundir.read_csv(p / rundir.EVALS) for p in parts]
   for p, r in zip(parts, rows, strict=True):
     if not r:
       raise TapjaxError(f"{p / 'evals.csv'} holds no evaluations yet")
@@ -369,11 +366,9 @@ def markdown(
 
 def _support_lines(variants: list[Variant]) -> list[str]:
   """D4PG: the probability mass of the projected targets outside [v_min, v_max]."""
-  from tapjax.train import _read_csv
-
   clipped = {}
   for v in variants:
-    rows = [r for p in v.parts for r in _read_csv(p / "metrics.csv")]
+    rows = [r for p in v.parts for r in rundir.read_csv(p / rundir.METRICS)]
     rows = [r for r in rows if not math.isnan(r.get("clipped_low", math.nan))]  # trained chunks
     if rows:
       clipped[v.label] = (v, rows)
@@ -527,38 +522,3 @@ def report(
   (out / "results.json").write_text(json.dumps(result, indent=1) + "\n")
   print("\n".join(lines))
   return result
-
-
-def main(argv: list[str]) -> None:
-  parser = argparse.ArgumentParser(
-    prog="tapjax report", description=__doc__.split("\n\n")[0].split(": ", 1)[1]
-  )
-  parser.add_argument("runs", nargs="*", metavar="RUN_DIR")
-  parser.add_argument(
-    "--ledger", metavar="FILE", help="report the claims ledger FILE instead of RUN_DIRs"
-  )
-  parser.add_argument(
-    "--out", help="default: runs/report; with --ledger, the Markdown file (RESULTS.md beside it)"
-  )
-  parser.add_argument("--threshold", type=float, default=800.0, help="for steps to threshold")
-  parser.add_argument("--baseline", default="base", help="the variant compared against")
-  parser.add_argument("--reps", type=int, default=stats.REPS, help="bootstrap resamples")
-  parser.add_argument("--overwrite", action="store_true", help="replace an existing report")
-  parser.add_argument(
-    "--no-holm", action="store_true", help="leave p uncorrected (the ledger corrects its tests)"
-  )
-  args = parser.parse_args(argv)
-  if args.reps < 100:
-    raise TapjaxError(f"--reps {args.reps}: use at least 100 bootstrap resamples")
-  if bool(args.ledger) == bool(args.runs):
-    raise TapjaxError("give RUN_DIRs or --ledger FILE, not both or neither")
-  command = shlex.join(["tapjax", "report", *argv])
-  if args.ledger:
-    from tapjax.claims import ledger_report  # claims reads runs through this module
-
-    ledger_report(args.ledger, args.out, args.reps, args.overwrite, command)
-    return
-  report(
-    args.runs, args.out or "runs/report", args.threshold, args.baseline, args.reps,
-    args.overwrite, command, holm=not args.no_holm,
-  )  # fmt: skip

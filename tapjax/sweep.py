@@ -18,20 +18,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tapjax.config import TrainConfig
 from tapjax.errors import TapjaxError
 
-SWEEPABLE = (
-  "actor_lr",
-  "critic_lr",
-  "gamma",
-  "tau",
-  "expl_noise",
-  "policy_noise",
-  "noise_clip",
-  "shaping_scale",
-  "hurl_lambda0",
-)
-"""Config fields that may vary across the members of one run (``--sweep NAME=V1,V2``)."""
+SWEEPABLE = TrainConfig.traced_fields()
+"""Config fields that may vary across the members of one run (``--sweep NAME=V1,V2``): those
+``TrainConfig`` marks ``traced``."""
 
 # hurl --hurl-heuristic mc fits its heuristic once, before training, with these fields.
 _HURL_FIT_FIELDS = ("gamma", "critic_lr", "expl_noise")
@@ -53,8 +45,6 @@ def _format(value: float) -> str:
 def parse(specs: tuple[str, ...]) -> list[tuple[str, tuple[float, ...]]]:
   """``("critic_lr=1e-3,3e-4", ...)`` -> ``[("critic_lr", (0.001, 0.0003)), ...]``, with a
   one-line error for a malformed spec, an unknown or static field, or a repeated field."""
-  from tapjax.config import TrainConfig
-
   fields = {f.name for f in dataclasses.fields(TrainConfig)}
   axes, seen = [], set()
   for spec in specs:
@@ -108,9 +98,8 @@ def point_config(config: Any, point: Point, out: str | None = None) -> Any:
 
 
 def validate(config: Any) -> None:
-  """The sweep's own checks, and every grid point's config checked as a run of its own."""
-  from tapjax.config import validate as validate_config
-
+  """The sweep's own checks (``tapjax.validation.validate`` checks each grid point's config as
+  a run of its own)."""
   axes = parse(config.sweep)
   swept = {name for name, _ in axes}
   if config.shaping == "hurl" and config.hurl_heuristic == "mc" and swept & set(_HURL_FIT_FIELDS):
@@ -119,11 +108,6 @@ def validate(config: Any) -> None:
       "--hurl-heuristic mc: the heuristic is fit once, before training, with --gamma, "
       "--critic-lr and --expl-noise; sweep them in separate runs"
     )
-  for point in points(config) if axes else ():
-    try:
-      validate_config(point_config(config, point))
-    except TapjaxError as e:
-      raise TapjaxError(f"--sweep point {point.name}: {e}") from None
 
 
 def hparams(config: Any, members: int | None = None) -> dict[str, np.ndarray]:
@@ -142,6 +126,12 @@ def hparams(config: Any, members: int | None = None) -> dict[str, np.ndarray]:
   if members is not None and members != len(rows):
     raise ValueError(f"{members} members given for a grid of {len(rows)}")
   return {name: np.asarray([r[name] for r in rows], np.float32) for name in SWEEPABLE}
+
+
+def hparams_of(config: Any) -> dict[str, np.ndarray]:
+  """One member's ``hp`` for ``config`` alone, ``{name: float32 []}``: what ``Agent.update``
+  and the shaping methods read (for calling them outside the trainer)."""
+  return {name: np.float32(getattr(config, name)) for name in SWEEPABLE}
 
 
 def member_seeds(config: Any) -> np.ndarray:

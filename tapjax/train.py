@@ -7,10 +7,8 @@ The pure functions it drives (``make_trainer``, ``compile_trainer``, ``advance``
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
-import os
 import shutil
 import signal
 import sys
@@ -22,11 +20,12 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from tapjax import parallel, shaping, sweep
 from tapjax import replay as replay_lib
-from tapjax.config import TrainConfig, read_config, resolve, validate
+from tapjax import rundir, shaping, sweep
+from tapjax.config import TrainConfig, read_config, resolve
 from tapjax.errors import Interrupted, TapjaxError, check_out_dir
-from tapjax.priors import POTENTIALS_DIR, save_potential
+from tapjax.plan import make_plan
+from tapjax.priors import save_potential
 from tapjax.trainer import (
   CompiledTrainer,
   Trainer,
@@ -38,6 +37,7 @@ from tapjax.trainer import (
   precompile,
   release_freed_memory,
 )
+from tapjax.validation import validate
 
 __all__ = [
   "CompiledTrainer",
@@ -96,12 +96,12 @@ def _check_out(config: TrainConfig) -> bool:
 
 def _write_configs(config: TrainConfig, out: Path) -> None:
   """The run's config.json, and each sweep point's in its directory (made if new)."""
-  (out / "config.json").write_text(config.to_json())
+  (out / rundir.CONFIG).write_text(config.to_json())
   for group in _groups(config, out):
     if group.out != out:  # a sweep's point: a run directory of its own (a prior for later runs)
       group.out.mkdir(exist_ok=True)
       point = sweep.point_config(config, group.point, str(group.out))
-      (group.out / "config.json").write_text(point.to_json())
+      (group.out / rundir.CONFIG).write_text(point.to_json())
 
 
 def _prepare_out(config: TrainConfig) -> Path | None:
@@ -164,14 +164,14 @@ def _resume(config: TrainConfig) -> TrainConfig:
   saved = resolve(read_config(out, f"--resume {out}"))
   config, note = _extended(saved, config)
   try:
-    step, damaged = checkpoint.latest_intact(out / "checkpoints")
+    step, damaged = checkpoint.latest_intact(out / rundir.CHECKPOINTS)
   except checkpoint.DamagedCheckpoint as e:
     raise TapjaxError(
       f"{e}: --resume {out} has no checkpoint to continue from; train the run again with "
       "--overwrite"
     ) from e
   for e in damaged:
-    moved = checkpoint.set_aside(out / "checkpoints", e.step)
+    moved = checkpoint.set_aside(out / rundir.CHECKPOINTS, e.step)
     print(
       f"tapjax: {e}; set aside as {moved}, resuming from the older kept checkpoint {step}",
       file=sys.stderr,
@@ -181,26 +181,6 @@ def _resume(config: TrainConfig) -> TrainConfig:
     _write_configs(config, out)
     print(f"tapjax: {note}", file=sys.stderr, flush=True)
   return config
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-  if not rows:
-    return
-  tmp = path.with_suffix(".tmp")
-  with tmp.open("w", newline="") as f:
-    writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-    writer.writeheader()
-    writer.writerows(rows)
-  os.replace(tmp, path)
-
-
-def _read_csv(path: Path) -> list[dict[str, Any]]:
-  if not path.exists():
-    return []
-  with path.open() as f:
-    rows = list(csv.DictReader(f))
-  conv = lambda v: float(v) if v not in ("", "nan") else float("nan")  # noqa: E731
-  return [{k: (int(v) if k in ("step", "seed") else conv(v)) for k, v in r.items()} for r in rows]
 
 
 class _StopOnSignal:
@@ -229,8 +209,8 @@ class _StopOnSignal:
 def _write_outputs(groups: list[_Group], evals: list, metrics_rows: list) -> None:
   """Each group's evals.csv and metrics.csv (``evals[g]``, ``metrics_rows[g]``: its rows)."""
   for group, e, m in zip(groups, evals, metrics_rows, strict=True):
-    _write_csv(group.out / "evals.csv", e)
-    _write_csv(group.out / "metrics.csv", m)
+    rundir.write_csv(group.out / rundir.EVALS, e)
+    rundir.write_csv(group.out / rundir.METRICS, m)
 
 
 def _interrupt(out, groups, step, states, evals, metrics_rows, config, signum) -> Interrupted:
@@ -242,7 +222,7 @@ def _interrupt(out, groups, step, states, evals, metrics_rows, config, signum) -
     return Interrupted(f"stopped by {name} at step {step}; no --out, nothing saved", signum)
   _write_outputs(groups, evals, metrics_rows)
   checkpoint.save(
-    out / "checkpoints", step, states, config.keep_checkpoints, config.checkpoint_buffers
+    out / rundir.CHECKPOINTS, step, states, config.keep_checkpoints, config.checkpoint_buffers
   )
   return Interrupted(
     f"stopped by {name} at step {step}; checkpoint saved, continue with: "
@@ -254,7 +234,7 @@ def _interrupt(out, groups, step, states, evals, metrics_rows, config, signum) -
 def _nonfinite_error(out, step, bad_members) -> TapjaxError:
   from tapjax import checkpoint
 
-  saved = checkpoint.steps(out / "checkpoints") if out is not None else []
+  saved = checkpoint.steps(out / rundir.CHECKPOINTS) if out is not None else []
   last = f"step {saved[-1]} in {out / 'checkpoints'}" if saved else "none saved"
   return TapjaxError(
     f"non-finite loss or params (NaN/inf) at step {step} in seed(s) "
@@ -311,18 +291,15 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
     config = _resume(config)
   else:
     _check_out(config)
-  prior = shaping.load_prior(config)
-  seeds = sweep.member_seeds(config)
-  mesh = parallel.make_mesh(config.devices, len(seeds))
+  plan = make_plan(config)
+  prior, seeds, hp, prior_params = plan.prior, plan.seeds, plan.hp, plan.prior_params
+  mesh = plan.mesh()
   out = Path(config.out) if resume else _prepare_out(config)  # after every check of the input
   if out is not None and not resume:
     print(f"tapjax: writing to {out}", file=sys.stderr, flush=True)
   groups = _groups(config, out)
-  hp = sweep.hparams(config)
   names = _member_names(groups, seeds)
-  trainer = make_trainer(config, prior)
-  prior_params = None if prior is None else sweep.per_member(prior.params, config)
-  saved = checkpoint.steps(out / "checkpoints") if resume else []
+  saved = checkpoint.steps(out / rundir.CHECKPOINTS) if resume else []
   collect = not saved or saved[-1] < config.start_steps or without_buffers
   t_start = time.perf_counter()
   print(
@@ -331,7 +308,7 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
     file=sys.stderr,
     flush=True,
   )
-  compiled = precompile(compile_trainer(trainer, mesh), seeds, prior_params, collect, hp)
+  compiled = precompile(compile_trainer(plan.trainer, mesh), seeds, prior_params, collect, hp)
   print(f"tapjax: compiled in {time.perf_counter() - t_start:.1f} s", file=sys.stderr, flush=True)
   states = compiled.init(seeds, prior_params)
   evals: list[list[dict[str, Any]]] = [[] for _ in groups]  # per group
@@ -340,12 +317,14 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
   step = 0
   refill_until = 0  # random-action collection (no updates) up to here, after a buffer-less resume
   if resume:
-    states, step = checkpoint.restore_latest(out / "checkpoints", states, without_buffers)
+    states, step = checkpoint.restore_latest(out / rundir.CHECKPOINTS, states, without_buffers)
     if step and int(np.max(jax.device_get(states.replay.size))) == 0:  # buffers were left out
       refill_until = step + max(config.start_steps, config.chunk_steps)
-    evals = [[r for r in _read_csv(g.out / "evals.csv") if r["step"] <= step] for g in groups]
+    evals = [
+      [r for r in rundir.read_csv(g.out / rundir.EVALS) if r["step"] <= step] for g in groups
+    ]
     metrics_rows = [
-      [r for r in _read_csv(g.out / "metrics.csv") if r["step"] <= step] for g in groups
+      [r for r in rundir.read_csv(g.out / rundir.METRICS) if r["step"] <= step] for g in groups
     ]
     wall_offset = max([r["wall_time"] for e in evals for r in e], default=0.0)
 
@@ -424,7 +403,7 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
       if out is not None and config.checkpoint_every and step % config.checkpoint_every == 0:
         _write_outputs(groups, evals, metrics_rows)
         checkpoint.save(
-          out / "checkpoints", step, states, config.keep_checkpoints, config.checkpoint_buffers
+          out / rundir.CHECKPOINTS, step, states, config.keep_checkpoints, config.checkpoint_buffers
         )
       if out is not None and config.potential_every and step % config.potential_every == 0:
         _save_potentials(groups, step, states.agent.target_params)
@@ -442,18 +421,18 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
 
   if out is not None:
     _write_outputs(groups, evals, metrics_rows)
-    if step not in checkpoint.steps(out / "checkpoints"):
+    if step not in checkpoint.steps(out / rundir.CHECKPOINTS):
       checkpoint.save(
-        out / "checkpoints", step, states, config.keep_checkpoints, config.checkpoint_buffers
+        out / rundir.CHECKPOINTS, step, states, config.keep_checkpoints, config.checkpoint_buffers
       )
-    unsaved = [g for g in groups if step not in checkpoint.steps(g.out / POTENTIALS_DIR)]
+    unsaved = [g for g in groups if step not in checkpoint.steps(g.out / rundir.POTENTIALS)]
     if unsaved:
       _save_potentials(unsaved, step, states.agent.target_params)
     finals = [float(np.mean([r["return"] for r in e if r["step"] == step])) for e in evals]
     curve_of = (config.algo, config.task, config.episode_length)
     for g, group in enumerate(groups):
       label = group.point.name or config.shaping
-      plotting.run_plot({label: evals[g]}, group.out / "learning_curve.png", *curve_of)
+      plotting.run_plot({label: evals[g]}, group.out / rundir.CURVE, *curve_of)
       summary = {
         "steps": step,
         "seeds": config.seeds,
@@ -466,11 +445,11 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
         summary |= {"prior_step": prior.step, "prior_seeds": list(prior.prior_seeds)}
         if prior.fit_loss is not None:  # HuRL-MC: final regression MSE of h per seed
           summary["heuristic_fit_mse"] = [round(float(x), 6) for x in prior.fit_loss]
-      (group.out / "summary.json").write_text(json.dumps(summary, indent=2))
+      (group.out / rundir.SUMMARY).write_text(json.dumps(summary, indent=2))
     if len(groups) > 1:  # the sweep's top level: every point on one plot, and an index
       plotting.run_plot(
         {g.point.name: e for g, e in zip(groups, evals, strict=True)},
-        out / "learning_curve.png",
+        out / rundir.CURVE,
         *curve_of,
       )
       index = {
@@ -482,7 +461,7 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
           for g, final in zip(groups, finals, strict=True)
         ],
       }
-      (out / "summary.json").write_text(json.dumps(index, indent=2))
+      (out / rundir.SUMMARY).write_text(json.dumps(index, indent=2))
   rows = [r | g.point.values for g, e in zip(groups, evals, strict=True) for r in e]
   mrows = [r | g.point.values for g, e in zip(groups, metrics_rows, strict=True) for r in e]
   return RunResult(config, states, rows, mrows, out)

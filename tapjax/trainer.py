@@ -2,12 +2,16 @@
 
 ``make_trainer`` returns pure functions of one member's ``TrainState`` (a member is a seed, or a
 seed of one grid point of a ``--sweep``): ``update_step`` (sample a batch, bind the shaping
-method, update the agent), the chunks that scan over it, and the evaluation. The sweepable
-hyperparameters (``tapjax.sweep.SWEEPABLE``) enter every function that uses them as one
-member's traced scalars ``hp``, swept or not. ``tapjax.train.run`` drives them from Python (IO,
-logging, checkpoints, signals); ``tapjax bench`` times the same ``update_step``. A member's
-computation never reads another member's state, so member i of a batch (vmapped, and sharded
-over devices by ``compile_trainer``) matches the same config and seed trained alone.
+method, update the agent), the chunks that scan over it, and the evaluation. The trainer knows
+no algorithm: it calls the agent's interface (``tapjax.agents.Agent``: how to act, explore and
+warm up, update on its own schedule, summarize a chunk's metrics). The traced hyperparameters
+(``TrainConfig``'s fields marked ``traced``, ``tapjax.sweep.SWEEPABLE``) enter every function
+that uses them as one member's traced scalars ``hp``, swept or not; agent and method are built
+once from the static config and read ``hp`` where they use it. ``tapjax.train.run`` drives
+them from Python (IO, logging, checkpoints, signals); ``tapjax bench`` times the same
+``update_step``. A member's computation never reads another member's state, so member i of a
+batch (vmapped, and sharded over devices by ``compile_trainer``) matches the same config and
+seed trained alone.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from tapjax.agents import make_agent, make_agent_networks
 from tapjax.config import TrainConfig, check_resolved
 from tapjax.envs import EnvState, make_env
 from tapjax.evaluate import make_evaluate
+from tapjax.parallel import member_sharding
 from tapjax.replay import CompactReplayState, ReplayState
 
 LOOP_METRICS = ("train_return", "nan_resets")
@@ -58,8 +63,9 @@ class Trainer(NamedTuple):
   init: Any  # (seed, frozen prior params or None) -> TrainState
   collect_chunk: Any  # (TrainState) -> (TrainState, metrics): random actions, no updates
   train_chunk: Any  # (TrainState, hp) -> (TrainState, metrics)
-  update_step: Any  # (TrainState, hp, buffer, Staging, k_sample, k_update, update_actor) ->
-  # (agent state, metrics); hp: {name in sweep.SWEEPABLE: []} (``sweep.hparams``)
+  update_step: Any  # (TrainState, hp, buffer, Staging, k_sample, k_update, index) ->
+  # (agent state, metrics); hp: {name in sweep.SWEEPABLE: []} (``sweep.hparams``); index: the
+  # update's position in its chunk (``Agent.update``)
   evaluate: Any  # (TrainState) -> returns [episodes]
   env: Any
   agent: Any
@@ -109,14 +115,12 @@ def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
     )
 
   def env_step(ts: TrainState, key: chex.Array, hp: dict[str, chex.Array] | None):
-    """One environment step (uniformly random actions if ``hp`` is None, else the policy's
-    with exploration noise ``hp["expl_noise"]``); returns the transition for the caller."""
+    """One environment step (the agent's warm-up action if ``hp`` is None, else its
+    exploring one); returns the transition for the caller."""
     if hp is None:
-      action = jax.random.uniform(key, (env.action_dim,), minval=-1.0, maxval=1.0)
+      action = agent.warmup(key)
     else:
-      action = agent.act(ts.agent.actor_params, ts.env.pipeline.obs)
-      noise = hp["expl_noise"] * jax.random.normal(key, action.shape)
-      action = jnp.clip(action + noise, -1.0, 1.0)
+      action = agent.explore(ts.agent, ts.env.pipeline.obs, key, hp)
     extras = {c.name: c.read(ts.env) for c in method.columns}  # before the step
     env_state, transition, info = env.step(ts.env, action)
     ts = ts.replace(
@@ -161,51 +165,40 @@ def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
     stage,
     k_sample: chex.Array,
     k_update: chex.Array,
-    update_actor,
+    index,
   ):
-    """One critic update (and the actor's, if ``update_actor``) on a batch sampled from
-    ``buffer`` with the ``stage``d rows added; the shaping method is bound to its state of
-    this moment, so the shaped reward comes from the params of the moment, never stored.
-    Agent and method are built here from the config with this member's ``hp``."""
-    member = sweep.with_hparams(config, hp)
+    """The agent's update number ``index`` of a chunk on a batch sampled from ``buffer`` with
+    the ``stage``d rows added; the shaping method is bound to its state of this moment, so the
+    shaped reward comes from the params of the moment, never stored."""
     batch = replay_lib.sample_n_staged(
-      buffer, stage, k_sample, config.batch_size, config.n_step, member.gamma
+      buffer, stage, k_sample, config.batch_size, config.n_step, hp["gamma"]
     )
-    shaper = shaping.bind(shaping.make_method(member, prior), ts.shaping, batch)
-    return make_agent(member, networks).update(ts.agent, batch, shaper, k_update, update_actor)
+    shaper = shaping.bind(method, ts.shaping, batch, hp)
+    return agent.update(ts.agent, batch, shaper, k_update, hp, index)
 
   def train_chunk(ts: TrainState, hp: dict[str, chex.Array]):
     # The replay buffer stays out of the scan carry (read-only); the chunk's transitions go to
     # a staging array that sampling also reads, committed once at the end (see replay.py).
     buffer = ts.replay
-    d = config.policy_freq
 
     def body(carry, i):
-      # One env step and one critic update; on every d-th step (TD3's d = 2) the update also
-      # steps the actor and the targets. ``i`` is the scan index, not a per-seed value, so
-      # under vmap the actor step stays a real branch (``lax.cond``), run only when due: the
-      # scan body holds one physics step and one update, which keeps compile time down.
+      # One env step and one update. ``i`` is the scan index, not a per-member value, so
+      # under vmap a schedule on it (TD3's actor step on every d-th update) stays a real
+      # branch (``lax.cond``), run only when due: the scan body holds one physics step and one
+      # update, which keeps compile time down.
       ts, stage = carry
       key, k_act, k_sample, k_update = jax.random.split(ts.key, 4)
       ts, transition, info = env_step(ts.replace(key=key), k_act, hp)
       stage = replay_lib.stage_add(stage, transition, info.valid)
-      update_actor = True if d == 1 else i % d == d - 1
-      agent_state, m = update_step(ts, hp, buffer, stage, k_sample, k_update, update_actor)
+      agent_state, m = update_step(ts, hp, buffer, stage, k_sample, k_update, i)
       return (ts.replace(agent=agent_state), stage), (m, info)
 
     stage = replay_lib.stage_init(k, env.obs_dim, env.action_dim, columns)
     carry = (ts.replace(replay=None), stage)
-    (ts, stage), (metrics, infos) = jax.lax.scan(body, carry, jnp.arange(k))
+    index = jnp.arange(k)
+    (ts, stage), (metrics, infos) = jax.lax.scan(body, carry, index)
     ts = ts.replace(replay=replay_lib.commit(buffer, stage))
-    actor_steps = jnp.arange(k) % d == d - 1
-    metrics = {
-      # The actor's loss is NaN on steps without an actor step: average the others only (a
-      # NaN from a diverged actor step still shows).
-      name: jnp.sum(jnp.where(actor_steps, v, 0.0)) / jnp.sum(actor_steps)
-      if name == "actor_loss"
-      else jnp.mean(v)
-      for name, v in metrics.items()
-    }
+    metrics = agent.summarize(metrics, index)
     metrics.update(loop_metrics(ts, infos))
     # Checked by the driver at the chunk boundary: a seed whose losses or params (targets and
     # optimizer states included) went non-finite must stop the run, not train on silently.
@@ -241,15 +234,6 @@ class CompiledTrainer(NamedTuple):
   evaluate: Any
   trainer: Trainer
   mesh: Any = None  # jax.sharding.Mesh with axis MEMBERS, or None: one device
-
-
-MEMBERS = "members"
-"""The device mesh axis that the members (grid points x seeds) are sharded over."""
-
-
-def member_sharding(mesh: Any) -> Any:
-  """Every array's leading (member) axis split over ``mesh``'s devices."""
-  return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(MEMBERS))
 
 
 def compile_trainer(trainer: Trainer, mesh: Any = None) -> CompiledTrainer:

@@ -51,7 +51,19 @@ def bound(config: TrainConfig, batch, state=None, phi=None):
   from tapjax import shaping
 
   prior = None if phi is None else SimpleNamespace(phi=phi)
-  return shaping.bind(shaping.make_method(config, prior), state, batch)
+  return shaping.bind(shaping.make_method(config, prior), state, batch, hp(config))
+
+
+# ``Agent.update``'s ``index`` for TD3 at its default policy_freq 2: update 1 of a period steps
+# the actor and the targets, update 0 only the critic (D4PG steps both on every update).
+ACTOR_STEP, CRITIC_ONLY = 1, 0
+
+
+def hp(config: TrainConfig):
+  """One member's traced hyperparameters for ``config`` (what ``Agent.update`` reads)."""
+  from tapjax import sweep
+
+  return sweep.hparams_of(config)
 
 
 @pytest.fixture(scope="session")

@@ -15,14 +15,14 @@ from tapjax.agents.d4pg import (
   d4pg_target,
   make_d4pg,
 )
-from tapjax.config import validate
 from tapjax.envs import Transition
 from tapjax.errors import TapjaxError
 from tapjax.networks import make_networks
 from tapjax.replay import n_step_window
 from tapjax.shaping.base import shaping_reward
+from tapjax.validation import validate
 
-from .conftest import bound, tiny
+from .conftest import bound, hp, tiny
 
 OBS_DIM = 5
 
@@ -157,13 +157,13 @@ def _agent(shaping="base", **overrides):
   return config, nets, make_d4pg(config, nets)
 
 
-def _jit_update(config, agent, update_actor, phi=None):
+def _jit_update(config, agent, phi=None):
   """``agent.update`` jitted with ``config``'s shaping bound inside, as the trainer does:
   (state, batch, shaping state, key) -> (state, metrics)."""
 
   def update(state, batch, shaping_state, key):
     shaper = bound(config, batch, shaping_state, phi)
-    return agent.update(state, batch, shaper, key, update_actor)
+    return agent.update(state, batch, shaper, key, hp(config), 0)
 
   return jax.jit(update)
 
@@ -209,7 +209,7 @@ def test_update_matches_hand_computation(shaping):
   potential_params = {"base": None, "tap-self": state.target_params, "frozen": prior}[shaping]
   batch = _batch(jax.random.PRNGKey(6))
   # tap-same with the agent's own value function on other params: a frozen prior's potential.
-  update = _jit_update(config, agent, False, phi=agent.value if shaping == "frozen" else None)
+  update = _jit_update(config, agent, phi=agent.value if shaping == "frozen" else None)
   frozen = prior if shaping == "frozen" else None
   _, metrics = update(state, batch, frozen, jax.random.PRNGKey(7))
 
@@ -250,7 +250,7 @@ def test_update_matches_hand_computation(shaping):
 def test_clipped_metrics_in_the_update():
   config, _, agent = _agent(v_min=-10.0, v_max=10.0)
   state = agent.init(jax.random.PRNGKey(0))
-  update = _jit_update(config, agent, True)
+  update = _jit_update(config, agent)
   _, m = update(state, _batch(jax.random.PRNGKey(1), r_t=50.0), None, None)
   np.testing.assert_allclose([m["clipped_low"], m["clipped_high"]], [0.0, 1.0], atol=1e-6)
   _, m = update(state, _batch(jax.random.PRNGKey(1), r_t=-50.0), None, None)
@@ -261,11 +261,7 @@ def test_every_update_moves_actor_and_targets():
   config, _, agent = _agent()
   state = agent.init(jax.random.PRNGKey(0))
   batch = _batch(jax.random.PRNGKey(1))
-  critic_only, m = _jit_update(config, agent, False)(state, batch, None, None)
-  assert "actor_loss" not in m
-  same = jax.tree.map(jnp.array_equal, critic_only.target_params, state.target_params)
-  assert all(jax.tree.leaves(same))
-  new, m = _jit_update(config, agent, True)(state, batch, None, None)
+  new, m = _jit_update(config, agent)(state, batch, None, None)
   assert set(m) == set(agent.metric_names)
   assert not all(
     jax.tree.leaves(jax.tree.map(jnp.array_equal, new.actor_params, state.actor_params))
@@ -288,7 +284,7 @@ def _probe(config, agent, prior=None, steps=1500, b=32):
   def body(state, key):
     a = jax.random.uniform(key, (b, 1), minval=-1.0, maxval=1.0)
     batch = Transition(obs, a, jnp.ones(b), jnp.full(b, config.gamma), obs)
-    state, m = agent.update(state, batch, bound(config, batch, prior, phi), key, True)
+    state, m = agent.update(state, batch, bound(config, batch, prior, phi), key, hp(config), 0)
     return state, m["q_mean"]
 
   run = jax.jit(lambda s, k: jax.lax.scan(body, s, jax.random.split(k, steps)))

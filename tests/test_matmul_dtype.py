@@ -115,7 +115,7 @@ def test_update_step_matmuls_run_in_bf16(algo):
   hp = jax.tree.map(lambda x: x[0], sweep.hparams(config, 1))
 
   def step(ts, hp, buf, st, k1, k2):
-    return trainer.update_step(ts, hp, buf, st, k1, k2, True)[0]
+    return trainer.update_step(ts, hp, buf, st, k1, k2, trainer.agent.period - 1)[0]
 
   dots = _dot_dtypes(jax.make_jaxpr(step)(ts, hp, ts.replay, stage, key, key).jaxpr)
   narrow = [d for d in dots if d[3] and min(d[2]) == 1]  # a 1-wide kernel, cotangent, output

@@ -11,7 +11,7 @@ import pytest
 from tapjax import checkpoint, replay, shaping, sweep
 from tapjax.errors import TapjaxError
 from tapjax.networks import make_networks
-from tapjax.priors import POTENTIALS_DIR
+from tapjax.rundir import POTENTIALS as POTENTIALS_DIR
 from tapjax.shaping import load_prior
 from tapjax.train import make_trainer, run
 
@@ -85,11 +85,11 @@ def test_tap_same_trains_with_a_frozen_prior_mapped_seed_i_to_i_plus_1(prior_run
 
     by_hand = 0.99 * phi(batch.obs_t) - phi(batch.obs_tm1)
     assert np.abs(by_hand).max() > 1e-3  # a real potential difference, not zero
-    rows = shaping.bind(trainer.method, ts.shaping, batch).apply({}, ts.agent.updates)
-    np.testing.assert_allclose(rows.shaping_t, by_hand, rtol=1e-5, atol=1e-6)
     hp = jax.tree.map(lambda x: x[0], sweep.hparams(config, 1))
+    rows = shaping.bind(trainer.method, ts.shaping, batch, hp).apply({}, ts.agent.updates)
+    np.testing.assert_allclose(rows.shaping_t, by_hand, rtol=1e-5, atol=1e-6)
     _, m = jax.jit(trainer.update_step, static_argnums=6)(
-      ts, hp, ts.replay, stage, k_sample, k_update, False
+      ts, hp, ts.replay, stage, k_sample, k_update, 0
     )
     np.testing.assert_allclose(m["shaping_mean"], by_hand.mean(), rtol=1e-5, atol=1e-6)
 

@@ -10,7 +10,6 @@ import pytest
 from tapjax import replay
 from tapjax.agents.d4pg import make_d4pg
 from tapjax.agents.td3 import make_td3
-from tapjax.config import validate
 from tapjax.envs import Transition
 from tapjax.errors import TapjaxError
 from tapjax.networks import make_networks
@@ -20,8 +19,9 @@ from tapjax.shaping.dpbrs import (
   returns_range_init,
   returns_range_update,
 )
+from tapjax.validation import validate
 
-from .conftest import bound, tiny
+from .conftest import ACTOR_STEP, bound, hp, tiny
 from .test_td3 import _batch
 
 
@@ -87,14 +87,16 @@ def test_update_is_the_base_update_with_the_shaped_reward(make):
   batch = _batch(jax.random.PRNGKey(1))._replace(extras={"g_tm1": g_tm1})
   returns_range = jnp.array([20.0, 90.0])
   key = jax.random.PRNGKey(2)
-  got, metrics = agent.update(state, batch, bound(config, batch, returns_range), key, True)
+  got, metrics = agent.update(
+    state, batch, bound(config, batch, returns_range), key, hp(config), ACTOR_STEP
+  )
 
   phi = lambda g: (np.asarray(g) - 20.0) / 70.0  # noqa: E731
   shaping = 0.99 * phi(g_tm1 + batch.r_t) - phi(g_tm1)
   np.testing.assert_allclose(metrics["shaping_mean"], np.mean(shaping), rtol=1e-5)
   shaped = batch._replace(r_t=batch.r_t + jnp.asarray(shaping, jnp.float32), extras={})
   base = dataclasses.replace(config, shaping="base")
-  want, _ = agent.update(state, shaped, bound(base, shaped), key, True)
+  want, _ = agent.update(state, shaped, bound(base, shaped), key, hp(base), ACTOR_STEP)
   jax.tree.map(np.testing.assert_array_equal, got, want)
 
 

@@ -10,13 +10,13 @@ import pytest
 from tapjax.agents import TargetParams
 from tapjax.agents.d4pg import make_d4pg
 from tapjax.agents.td3 import make_td3
-from tapjax.config import validate
 from tapjax.errors import TapjaxError
 from tapjax.heuristics import discounted_returns, label_steps, make_fit
 from tapjax.networks import make_networks
 from tapjax.shaping.hurl import heuristic_terms, hurl_lambda, schedule
+from tapjax.validation import validate
 
-from .conftest import bound, tiny
+from .conftest import ACTOR_STEP, CRITIC_ONLY, bound, hp, tiny
 from .test_td3 import _batch
 
 
@@ -60,12 +60,13 @@ def _targets(nets, seed):
 
 
 def _hurl_agent(make, config, nets):
-  """The agent, and ``update(state, batch, prior, key, update_actor)`` with h = V of the
+  """The agent, and ``update(state, batch, prior, key, index)`` with h = V of the
   frozen prior's networks (what ``load_prior`` supplies with ``--hurl-heuristic critic``)."""
   agent = make(config, nets)
 
-  def update(state, batch, prior, key, update_actor):
-    return agent.update(state, batch, bound(config, batch, prior, agent.value), key, update_actor)
+  def update(state, batch, prior, key, index):
+    shaper = bound(config, batch, prior, agent.value)
+    return agent.update(state, batch, shaper, key, hp(config), index)
 
   return agent, update, agent.value
 
@@ -78,7 +79,7 @@ def test_td3_hurl_target_by_hand_and_lambda0_one_is_base_exactly():
   state = state.replace(target_params=_targets(nets, 2), updates=jnp.int32(25))  # epoch 1
   prior = _targets(nets, 4)
   batch, key = _batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2)
-  _, metrics = update(state, batch, prior, key, False)
+  _, metrics = update(state, batch, prior, key, CRITIC_ONLY)
 
   lam = _lambda_by_hand(25, 0.7, 20, 3)
   np.testing.assert_allclose(metrics["hurl_lambda"], lam, rtol=1e-6)
@@ -99,8 +100,8 @@ def test_td3_hurl_target_by_hand_and_lambda0_one_is_base_exactly():
   )
   base_config = tiny(shaping="base", hidden=(8, 8))
   base = make_td3(base_config, nets)
-  s1, _ = one(state, batch, prior, key, True)
-  s0, _ = base.update(state, batch, bound(base_config, batch), key, True)
+  s1, _ = one(state, batch, prior, key, ACTOR_STEP)
+  s0, _ = base.update(state, batch, bound(base_config, batch), key, hp(base_config), ACTOR_STEP)
   assert all(jax.tree.leaves(jax.tree.map(jnp.array_equal, s1, s0)))
 
 
@@ -114,7 +115,7 @@ def test_d4pg_hurl_target_mean_by_hand():
   )  # epoch 1 of 3: lam < 1
   prior = _targets(nets, 4)
   batch = _batch(jax.random.PRNGKey(1))
-  _, metrics = update(state, batch, prior, jax.random.PRNGKey(2), False)
+  _, metrics = update(state, batch, prior, jax.random.PRNGKey(2), CRITIC_ONLY)
 
   lam = _lambda_by_hand(25, 0.7, 20, 3)
   assert lam < 0.99

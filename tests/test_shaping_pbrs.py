@@ -12,7 +12,7 @@ from tapjax.envs import Transition
 from tapjax.networks import make_networks
 from tapjax.shaping.base import shaping_reward
 
-from .conftest import bound, tiny
+from .conftest import ACTOR_STEP, CRITIC_ONLY, bound, hp, tiny
 
 
 def test_shaping_reward_matches_hand_computation():
@@ -82,7 +82,8 @@ def test_td3_tap_self_shaping_matches_hand_computation(tap_critic):
     discount_t=jnp.full(6, 0.99),
     obs_t=jax.random.normal(k[2], (6, 5)),
   )
-  _, metrics = agent.update(state, batch, bound(config, batch), jax.random.PRNGKey(5), False)
+  key = jax.random.PRNGKey(5)
+  _, metrics = agent.update(state, batch, bound(config, batch), key, hp(config), CRITIC_ONLY)
 
   def phi_by_hand(obs):
     q = np.asarray(nets.critic(targets.critic, obs, nets.actor(targets.actor, obs)))
@@ -117,8 +118,8 @@ def _update_with(shaping, scale):
   )  # fmt: skip
   frozen = {"tap-same": prior, "dpbrs": jnp.array([0.0, 60.0])}.get(shaping)
   method = shaping_lib.make_method(config, SimpleNamespace(phi=agent.value))
-  shaper = shaping_lib.bind(method, frozen, batch)
-  return agent.update(state, batch, shaper, jax.random.PRNGKey(5), True), shaper
+  shaper = shaping_lib.bind(method, frozen, batch, hp(config))
+  return agent.update(state, batch, shaper, jax.random.PRNGKey(5), hp(config), ACTOR_STEP), shaper
 
 
 @pytest.mark.parametrize("shaping", ["tap-self", "tap-same", "dpbrs"])
@@ -148,8 +149,8 @@ def test_shaping_scale_multiplies_the_term_and_zero_is_base(shaping):
 
 
 def test_shaping_scale_is_validated():
-  from tapjax.config import validate
   from tapjax.errors import TapjaxError
+  from tapjax.validation import validate
 
   with pytest.raises(TapjaxError, match="--shaping-scale must be a finite number, got inf"):
     validate(tiny(shaping="tap-self", shaping_scale=float("inf")))

@@ -103,7 +103,7 @@ BAD_SWEEPS = [
 
 @pytest.mark.parametrize("specs,message", BAD_SWEEPS)
 def test_bad_sweep_is_a_one_line_error(specs, message):
-  from tapjax.config import validate
+  from tapjax.validation import validate
 
   with pytest.raises(TapjaxError) as e:
     validate(tiny(sweep=specs))

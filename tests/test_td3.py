@@ -8,7 +8,7 @@ from tapjax.agents.td3 import make_td3, td3_target
 from tapjax.envs import Transition
 from tapjax.networks import make_networks
 
-from .conftest import bound, tiny
+from .conftest import ACTOR_STEP, CRITIC_ONLY, bound, hp, tiny
 
 
 def test_td3_target_clipped_double_q_and_truncation():
@@ -42,7 +42,7 @@ def test_td3_update_target_smoothing_and_delayed_actor():
   batch = _batch(jax.random.PRNGKey(1))
   key = jax.random.PRNGKey(2)
 
-  new, metrics = agent.update(state, batch, bound(config, batch), key, False)
+  new, metrics = agent.update(state, batch, bound(config, batch), key, hp(config), CRITIC_ONLY)
   # Hand computation of the target: smoothed target action, min of twins, gamma bootstrap.
   noise = np.clip(0.2 * np.asarray(jax.random.normal(key, batch.a_tm1.shape)), -0.5, 0.5)
   a_t = np.clip(np.asarray(nets.actor(state.target_params.actor, batch.obs_t)) + noise, -1, 1)
@@ -60,7 +60,7 @@ def test_td3_update_target_smoothing_and_delayed_actor():
     new.critic_params["VmapMLP_0"]["Dense_1"]["kernel"],
     state.critic_params["VmapMLP_0"]["Dense_1"]["kernel"],
   )
-  after, m2 = agent.update(new, batch, bound(config, batch), key, True)
+  after, m2 = agent.update(new, batch, bound(config, batch), key, hp(config), ACTOR_STEP)
   assert "actor_loss" in m2
   expected_target = jax.tree.map(
     lambda t, o: 0.005 * o + 0.995 * t, new.target_params.critic, after.critic_params

@@ -29,8 +29,8 @@ from run import reference_dir  # this directory's run.py
 from scipy import stats
 
 from tapjax.config import TrainConfig
+from tapjax.rundir import read_csv
 from tapjax.stats import RESAMPLES, auc, holm, paired, per_seed
-from tapjax.train import _read_csv
 
 HERE = Path(__file__).parent
 
@@ -47,7 +47,7 @@ def main() -> None:
   for bf16_dir in pairs:
     algo, shaping = bf16_dir.name.split("-", 1)
     ref_dir = reference_dir(algo, shaping)
-    bf16_rows, ref_rows = _read_csv(bf16_dir / "evals.csv"), _read_csv(ref_dir / "evals.csv")
+    bf16_rows, ref_rows = read_csv(bf16_dir / "evals.csv"), read_csv(ref_dir / "evals.csv")
     cfg_a, cfg_b = (
       dataclasses.asdict(TrainConfig.from_dict(json.loads((d / "config.json").read_text())))
       for d in (ref_dir, bf16_dir)

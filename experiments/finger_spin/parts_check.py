@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from tapjax.train import _read_csv
+from tapjax.rundir import read_csv
 
 
 def _table(path: Path, key: str) -> dict[tuple[int, int], float]:
-  return {(r["step"], r["seed"]): r[key] for r in _read_csv(path) if not np.isnan(r[key])}
+  return {(r["step"], r["seed"]): r[key] for r in read_csv(path) if not np.isnan(r[key])}
 
 
 def main(whole: Path, part: Path) -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tapjax.train import _read_csv
+from tapjax.rundir import read_csv
 
 RUNS = Path(__file__).parent / "runs"
 
@@ -21,7 +21,7 @@ def main() -> None:
   print("| variant | seed | final | best | mean Q at end | shaping min..max | chunks < 0 |")
   print("|---|---:|---:|---:|---:|---:|---:|")
   for part in sorted(RUNS.glob("*/seeds-*")):
-    evals, metrics = _read_csv(part / "evals.csv"), _read_csv(part / "metrics.csv")
+    evals, metrics = read_csv(part / "evals.csv"), read_csv(part / "metrics.csv")
     for seed in sorted({r["seed"] for r in evals}):
       ret = [r["return"] for r in evals if r["seed"] == seed]
       m = [r for r in metrics if r["seed"] == seed]

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as sps
 
+from tapjax.rundir import read_csv
 from tapjax.stats import RESAMPLES, auc, holm, paired, per_seed
-from tapjax.train import _read_csv
 
 HERE = Path(__file__).parent
 SEPARATE = HERE.parent / "cartpole_balance_td3" / "runs"
@@ -33,8 +33,8 @@ def main() -> None:
   import matplotlib.pyplot as plt
 
   rng = np.random.default_rng(0)
-  sweep = {p: _read_csv(HERE / "run" / p / "evals.csv") for p, _ in PAIRS}
-  separate = {s: _read_csv(SEPARATE / s / "evals.csv") for _, s in PAIRS}
+  sweep = {p: read_csv(HERE / "run" / p / "evals.csv") for p, _ in PAIRS}
+  separate = {s: read_csv(SEPARATE / s / "evals.csv") for _, s in PAIRS}
   steps = sorted(set.intersection(*({int(r["step"]) for r in rows} for rows in
                                     [*sweep.values(), *separate.values()])))  # fmt: skip
   seeds = sorted({int(r["seed"]) for r in sweep[PAIRS[0][0]]})

@@ -1,33 +1,45 @@
-"""Agents: factories returning pure functions (``Agent``), registered by name."""
+"""Agents: one module per algorithm, each with ``networks(config, obs_dim, action_dim)`` (the
+actor-critic it trains), ``make(config, networks) -> Agent`` (pure functions, see
+``tapjax.agents.base``) and ``validate(config)`` (its own rules, one-line errors), registered
+by name in ``AGENTS``. Adding an algorithm is its module, one line here and its name in
+``tapjax.choices.ALGOS``.
+"""
 
+from tapjax.agents import d4pg, td3
 from tapjax.agents.base import Agent, TargetParams
+from tapjax.choices import ALGOS
 from tapjax.errors import TapjaxError
 
-ALGOS = ("td3", "d4pg")
+AGENTS = {"td3": td3, "d4pg": d4pg}
+
+
+def _module(config):
+  if config.algo not in AGENTS:
+    raise TapjaxError(f"unknown algo {config.algo!r}; valid: {', '.join(AGENTS)}")
+  return AGENTS[config.algo]
 
 
 def make_agent_networks(config, obs_dim: int, action_dim: int):
-  """The actor-critic networks ``config.algo`` needs: TD3 twin scalar critics, D4PG one
-  categorical critic with ``config.num_atoms`` logits."""
-  from tapjax.networks import make_networks
-
-  num_critics, critic_out = (1, config.num_atoms) if config.algo == "d4pg" else (2, 1)
-  return make_networks(
-    obs_dim, action_dim, config.hidden, num_critics, critic_out, config.matmul_dtype
-  )
+  """The actor-critic networks ``config.algo`` trains."""
+  return _module(config).networks(config, obs_dim, action_dim)
 
 
 def make_agent(config, networks) -> Agent:
   """Builds the agent named by ``config.algo``."""
-  if config.algo == "td3":
-    from tapjax.agents import td3
-
-    return td3.make_td3(config, networks)
-  if config.algo == "d4pg":
-    from tapjax.agents import d4pg
-
-    return d4pg.make_d4pg(config, networks)
-  raise TapjaxError(f"unknown algo {config.algo!r}; valid: {', '.join(ALGOS)}")
+  return _module(config).make(config, networks)
 
 
-__all__ = ["ALGOS", "Agent", "TargetParams", "make_agent", "make_agent_networks"]
+def validate(config) -> None:
+  """``config.algo``'s own checks of the config (e.g. D4PG's ``--policy-freq 1``)."""
+  _module(config).validate(config)
+
+
+__all__ = [
+  "AGENTS",
+  "ALGOS",
+  "Agent",
+  "TargetParams",
+  "make_agent",
+  "make_agent_networks",
+  "validate",
+]

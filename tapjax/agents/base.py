@@ -20,26 +20,77 @@ class TargetParams:
   critic: Any
 
 
-class Agent(NamedTuple):
-  """Pure functions of an agent.
+def mean_over_chunk(metrics: dict[str, chex.Array], index: chex.Array) -> dict[str, chex.Array]:
+  """A chunk's metrics: the mean of each over its updates (``Agent.summarize``'s default)."""
+  del index
+  return {name: jnp.mean(v) for name, v in metrics.items()}
 
-  init:   (key) -> agent state (has ``.target_params`` and ``.actor_params``)
-  act:    (actor_params, obs [obs_dim]) -> deterministic action [action_dim]
-  value:  (TargetParams, obs [B, obs_dim]) -> [B], V(s) = Q(s, pi(s)) used as TAP potential
-  update: (state, batch, shaper, key, update_actor) -> (state, metrics); ``shaper`` is a
+
+class Agent(NamedTuple):
+  """Pure functions of an agent; the trainer calls these and knows no algorithm.
+
+  init:    (key) -> agent state (has ``.actor_params``, what ``act`` takes, and
+    ``.target_params``, what ``value`` takes)
+  act:     (actor_params, obs [obs_dim]) -> the evaluation policy's action [action_dim]
+  explore: (state, obs [obs_dim], key, hp) -> the action taken while training
+  warmup:  (key) -> the action taken before training starts (``start_steps``)
+  value:   (target_params, obs [B, obs_dim]) -> [B], the target value V'(s), TAP's potential
+  update:  (state, batch, shaper, key, hp, index) -> (state, metrics). ``shaper`` is a
     ``tapjax.shaping.Shaper`` (the shaping method bound to its state and this batch: the agent
     evaluates its target value V' where the shaper asks and builds its target from the reward
-    term and discount the shaper returns); update_actor is a Python bool or a traced scalar
-    bool (see ``maybe_actor_step``)
-  metric_names: every key ``update`` may return; ``actor_loss`` is the actor step's (NaN, or
-    absent for a static False, when the step skipped the actor).
+    term and discount the shaper returns). ``hp`` is this member's traced hyperparameters
+    (``{name: []}``, the ``traced`` fields of ``TrainConfig``). ``index`` is the update's
+    position in its chunk, the same for every member: a Python int, or a traced int32 that is
+    not batched over members, so a schedule on it (TD3's delayed actor) stays a real branch
+  period:  the update schedule repeats every ``period`` updates (a chunk holds whole periods)
+  summarize: (metrics {name: [K]}, index [K]) -> {name: []}, a chunk's metrics from its updates'
+  metric_names: every key ``update`` may return
   """
 
   init: Any
   act: Any
+  explore: Any
+  warmup: Any
   value: Any
   update: Any
   metric_names: tuple[str, ...]
+  period: int = 1
+  summarize: Any = mean_over_chunk
+
+
+def uniform_action(action_dim: int) -> Any:
+  """``warmup`` drawing each action uniformly from [-1, 1]^action_dim (TD3's start steps)."""
+
+  def warmup(key: chex.Array) -> chex.Array:
+    return jax.random.uniform(key, (action_dim,), minval=-1.0, maxval=1.0)
+
+  return warmup
+
+
+def gaussian_exploration(act: Any) -> Any:
+  """``explore`` adding N(0, hp["expl_noise"]) to the deterministic action, clipped to
+  [-1, 1] (TD3's and D4PG's exploration, paper Table 1)."""
+
+  def explore(state: Any, obs: chex.Array, key: chex.Array, hp: dict[str, chex.Array]):
+    action = act(state.actor_params, obs)
+    noise = hp["expl_noise"] * jax.random.normal(key, action.shape)
+    return jnp.clip(action + noise, -1.0, 1.0)
+
+  return explore
+
+
+def target_rows(batch: Any, value_at: tuple[str, ...]) -> tuple[chex.Array, dict[str, int]]:
+  """The observations of one fused target pass: ``[s_t; the others value_at names]`` [(1 + n)
+  * B, obs_dim], and each name's row block in it (``s_t`` is block 0). The agents evaluate their
+  bootstrap and the shaping's V' in this one pass: fewer, larger matmuls than one pass each."""
+  others = [name for name in value_at if name != "obs_t"]
+  obs = jnp.concatenate([batch.obs_t, *(getattr(batch, n) for n in others)])
+  return obs, {"obs_t": 0, **{n: j + 1 for j, n in enumerate(others)}}
+
+
+def block(x: chex.Array, j: int, b: int) -> chex.Array:
+  """Row block ``j`` (of ``b`` rows) of ``x``'s leading axis."""
+  return x[j * b : (j + 1) * b]
 
 
 @struct.dataclass

@@ -11,9 +11,11 @@ Choices, and why:
 
 * No target policy smoothing: D4PG bootstraps from pi'(s') itself, and Table 2 lists no policy
   noise (its "noise clip" row has nothing to clip). ``config.policy_noise`` is unused here.
-* No delayed policy update: D4PG updates actor and targets after every critic update. The
-  trainer's ``update_actor`` flag is kept for the shared ``Agent`` interface, and
-  ``config.validate`` requires ``policy_freq == 1`` for D4PG, so every update is a full one.
+* No delayed policy update: D4PG updates actor and targets after every critic update (its
+  ``period`` is 1 and it ignores the update's ``index``); ``config.validate`` requires
+  ``policy_freq == 1`` for D4PG.
+* Exploration as TD3's: Gaussian noise ``hp["expl_noise"]`` on the deterministic action, and
+  uniform random actions before training starts.
 * TAP's potential is the mean of the target distribution, Phi(s) = E[Z'(s, pi'(s))]
   (``value``). The shaped critic then learns Q - Phi (Eq. 9), which is negative where the
   potential overestimates Q, so the default support is [-100, 100] (see ``TrainConfig.v_min``).
@@ -29,7 +31,7 @@ Choices, and why:
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import chex
 import jax
@@ -40,12 +42,20 @@ from tapjax.agents.base import (
   ActorCriticState,
   Agent,
   TargetParams,
+  actor_and_target_step,
+  block,
   critic_step,
+  gaussian_exploration,
   init_actor_critic,
-  maybe_actor_step,
+  target_rows,
+  uniform_action,
 )
 from tapjax.envs import Transition
-from tapjax.shaping.base import Shaper
+from tapjax.errors import TapjaxError
+from tapjax.networks import make_networks
+
+if TYPE_CHECKING:  # the shaping package imports the agents (through its priors)
+  from tapjax.shaping.base import Shaper
 
 
 def categorical_l2_project(z_p: chex.Array, probs: chex.Array, z_q: chex.Array) -> chex.Array:
@@ -105,11 +115,23 @@ def d4pg_target(
   return jax.lax.stop_gradient(target), low, high
 
 
+def networks(config, obs_dim: int, action_dim: int):
+  """D4PG's actor and one categorical critic with ``config.num_atoms`` logits."""
+  return make_networks(obs_dim, action_dim, config.hidden, 1, config.num_atoms, config.matmul_dtype)
+
+
+def validate(config) -> None:
+  """D4PG steps actor and targets on every update: ``policy_freq`` 1."""
+  if config.policy_freq != 1:
+    raise TapjaxError(
+      "--algo d4pg updates actor and targets after every critic update; pass --policy-freq 1 "
+      f"(got {config.policy_freq})"
+    )
+
+
 def make_d4pg(config, networks) -> Agent:
   """D4PG as a pure-function agent. ``config`` is a ``TrainConfig``; ``networks`` must have one
   critic with ``config.num_atoms`` outputs (``make_networks(..., 1, config.num_atoms)``)."""
-  actor_opt = optax.adam(config.actor_lr)
-  critic_opt = optax.adam(config.critic_lr)
   z = jnp.linspace(config.v_min, config.v_max, config.num_atoms, dtype=jnp.float32)  # [atoms]
 
   def logits_fn(critic_params: Any, obs: chex.Array, action: chex.Array) -> chex.Array:
@@ -121,7 +143,9 @@ def make_d4pg(config, networks) -> Agent:
     return jax.nn.softmax(logits) @ z  # [B]
 
   def init(key: chex.Array) -> ActorCriticState:
-    return init_actor_critic(key, networks, actor_opt, critic_opt)
+    # Adam's state does not depend on its learning rate, which each update reads from hp.
+    adam = optax.adam(config.actor_lr), optax.adam(config.critic_lr)
+    return init_actor_critic(key, networks, *adam)
 
   def act(actor_params: Any, obs: chex.Array) -> chex.Array:
     return networks.actor(actor_params, obs[None])[0]
@@ -135,9 +159,10 @@ def make_d4pg(config, networks) -> Agent:
     batch: Transition,
     shaper: Shaper,
     key: chex.Array,
-    update_actor: bool,
+    hp: dict[str, chex.Array],
+    index: int | chex.Array,
   ):
-    del key  # no target policy smoothing: nothing random in a D4PG update
+    del key, index  # no target policy smoothing, no schedule: every update is a full one
     chex.assert_rank([batch.obs_tm1, batch.a_tm1, batch.r_t, batch.discount_t], [2, 2, 1, 1])
     targets = state.target_params
     b = batch.r_t.shape[0]
@@ -145,15 +170,13 @@ def make_d4pg(config, networks) -> Agent:
     # One target pass over s_t and the other observations the shaping asks V' at: the
     # bootstrap distribution at (s_t, pi'(s_t)) and, by its mean, V'(s_t) come from the same
     # rows (TAP-Self: one pass over [s_t; s_tm1]).
-    others = [name for name in shaper.value_at if name != "obs_t"]
-    obs = jnp.concatenate([batch.obs_t, *(getattr(batch, n) for n in others)])
+    obs, at = target_rows(batch, shaper.value_at)
     probs = jax.nn.softmax(logits_fn(targets.critic, obs, networks.actor(targets.actor, obs)))
     probs_t = probs[:b]
     values = {}
     if shaper.value_at:
       v = probs @ z
-      at = {"obs_t": 0, **{n: j + 1 for j, n in enumerate(others)}}
-      values = {n: v[at[n] * b : (at[n] + 1) * b] for n in shaper.value_at}
+      values = {n: block(v, at[n], b) for n in shaper.value_at}
     shaped = shaper.apply(values, state.updates)
     shaping_t, discount_t = shaped.shaping_t, shaped.discount_t
     target_probs, low, high = jax.vmap(d4pg_target, in_axes=(0, 0, 0, 0, None))(
@@ -166,7 +189,7 @@ def make_d4pg(config, networks) -> Agent:
       ce = -jnp.sum(target_probs * jax.nn.log_softmax(logits), axis=-1)  # [B]
       return jnp.mean(ce), logits
 
-    state, c_loss, logits = critic_step(state, critic_loss, critic_opt)
+    state, c_loss, logits = critic_step(state, critic_loss, optax.adam(hp["critic_lr"]))
     critic_params = state.critic_params
     metrics = {
       "critic_loss": c_loss,
@@ -182,8 +205,9 @@ def make_d4pg(config, networks) -> Agent:
       a = networks.actor(actor_params, batch.obs_tm1)
       return -jnp.mean(mean_fn(logits_fn(critic_params, batch.obs_tm1, a)))
 
-    state, a_loss = maybe_actor_step(state, actor_loss, actor_opt, config.tau, update_actor)
-    return state, metrics if a_loss is None else {**metrics, "actor_loss": a_loss}
+    actor_opt = optax.adam(hp["actor_lr"])
+    state, a_loss = actor_and_target_step(state, actor_loss, actor_opt, hp["tau"])
+    return state, {**metrics, "actor_loss": a_loss}
 
   names = (
     "critic_loss",
@@ -194,4 +218,15 @@ def make_d4pg(config, networks) -> Agent:
     "clipped_low",
     "clipped_high",
   )
-  return Agent(init=init, act=act, value=value, update=update, metric_names=names)
+  return Agent(
+    init=init,
+    act=act,
+    explore=gaussian_exploration(act),
+    warmup=uniform_action(networks.action_dim),
+    value=value,
+    update=update,
+    metric_names=names,
+  )
+
+
+make = make_d4pg

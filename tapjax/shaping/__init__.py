@@ -4,6 +4,7 @@ Adding a method is one module (a ``make`` returning a ``Method``, and its checks
 in ``METHODS``.
 """
 
+from tapjax import priors
 from tapjax.errors import TapjaxError
 from tapjax.shaping import dpbrs, hurl, pbrs
 from tapjax.shaping.base import Column, Entry, Method, Shaped, Shaper, ShapingInput, bind
@@ -48,15 +49,13 @@ def validate(config) -> None:
 
 
 def load_prior(config):
-  """The frozen prior of a run whose method needs one (None otherwise)."""
+  """The frozen prior of a run whose method needs one (None otherwise), after the method's
+  own check of the prior run (``Entry.check_prior``)."""
   entry = get(config.shaping)
   if not entry.needs_prior:
     return None
-  if entry.load_prior is not None:
-    return entry.load_prior(config)
-  from tapjax import priors
-
-  return priors.load_prior(config)
+  entry.check_prior(config, priors.prior_config(config)[1])
+  return (entry.load_prior or priors.load_prior)(config)
 
 
 __all__ = [

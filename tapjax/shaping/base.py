@@ -9,7 +9,9 @@ the critic's target. The agent's update never asks which method it was given:
 * ``observe(state, info) -> state``: after every environment step (``envs.StepInfo``), for
   methods whose state follows the episodes (DPBRS's range of returns).
 * ``apply(state, ShapingInput) -> Shaped``: inside the jitted update, from the params of that
-  moment: the term added to ``r_t`` and the bootstrap discount of the target, plus metrics.
+  moment: the term added to ``r_t`` and the bootstrap discount of the target, plus metrics. A
+  method is built once from the static config; the traced hyperparameters it uses (e.g.
+  ``shaping_scale``) come in ``ShapingInput.hp``.
 
 and a few static facts: ``value_at`` (the batch observations at which ``apply`` needs the
 agent's own target value V'(s) = Q'(s, pi'(s)); the agent evaluates them in the same pass as
@@ -38,6 +40,7 @@ class ShapingInput(NamedTuple):
   batch: Transition  # leaves [B, ...]; discount_t [B] = gamma^k d
   values: dict[str, chex.Array]  # {name in value_at: V'(batch.<name>) [B]}, agent's targets
   updates: chex.Array  # [] int32, critic updates done before this one
+  hp: dict[str, chex.Array]  # this member's traced hyperparameters (shaping_scale, ...), {name: []}
 
 
 class Shaped(NamedTuple):
@@ -90,14 +93,15 @@ class Shaper(NamedTuple):
   apply: Any  # (values, updates) -> Shaped
 
 
-def bind(method: Method, state: Any, batch: Transition) -> Shaper:
-  """``method`` with its ``state`` for the update on ``batch``."""
+def bind(method: Method, state: Any, batch: Transition, hp: dict[str, chex.Array]) -> Shaper:
+  """``method`` with its ``state`` and this member's traced hyperparameters ``hp`` for the
+  update on ``batch``."""
 
   def apply(values: dict[str, chex.Array], updates: chex.Array) -> Shaped:
     missing = set(method.value_at) - set(values)
     if missing:
       raise ValueError(f"the agent did not evaluate {sorted(missing)} for {method.name}")
-    return method.apply(state, ShapingInput(batch, values, updates))
+    return method.apply(state, ShapingInput(batch, values, updates, hp))
 
   return Shaper(method.value_at, apply)
 

@@ -70,8 +70,7 @@ def returns_range_update(
 
 
 def make(config: Any, prior: Any = None) -> Method:
-  del prior
-  eta = config.shaping_scale
+  del config, prior
 
   def init(frozen: Any) -> chex.Array:
     del frozen
@@ -84,6 +83,7 @@ def make(config: Any, prior: Any = None) -> Method:
   def apply(returns_range: chex.Array, x: ShapingInput) -> Shaped:
     b = x.batch
     g_tm1 = b.extras[RETURN_SO_FAR]
+    eta = x.hp["shaping_scale"]
     shaping_t = eta * episodic_shaping(dpbrs_phi, returns_range, g_tm1, b.r_t, b.discount_t)
     return Shaped(shaping_t, b.discount_t, {})
 

@@ -18,12 +18,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tapjax import priors
+from tapjax.envs import make_env
 from tapjax.errors import TapjaxError
+from tapjax.heuristics import fit_mc_heuristic
 from tapjax.shaping.base import Entry, Method, Shaped, ShapingInput
 
 _ARTANH_099 = math.atanh(0.99)
 HEURISTICS = ("mc", "critic")
-"""``--hurl-heuristic`` values: a value net fit to Monte-Carlo returns, or the prior's critic."""
+"""``--hurl-heuristic`` values: a value net fit to Monte-Carlo returns, or the prior's critic
+(``load_prior``; ``tapjax.choices.HURL_HEURISTICS`` names them for the config)."""
 
 
 def hurl_lambda(
@@ -66,13 +70,13 @@ def schedule(config: Any) -> tuple[float, int, float]:
 
 
 def make(config: Any, prior: Any) -> Method:
-  lambda0, epoch_updates, n_epochs = schedule(config)
+  _, epoch_updates, n_epochs = schedule(config)  # lambda0 is traced: x.hp["hurl_lambda0"]
 
   def init(frozen: Any) -> Any:
     return frozen  # h's params, never updated
 
   def apply(frozen: Any, x: ShapingInput) -> Shaped:
-    lam = hurl_lambda(x.updates, lambda0, epoch_updates, n_epochs)
+    lam = hurl_lambda(x.updates, x.hp["hurl_lambda0"], epoch_updates, n_epochs)
     extra, discount = heuristic_terms(prior.phi, frozen, x.batch.obs_t, x.batch.discount_t, lam)
     return Shaped(extra, discount, {"hurl_lambda": lam})
 
@@ -106,10 +110,6 @@ def load_prior(config: Any):
   """``--hurl-heuristic critic``: the prior's V_prior as ``priors.load_prior`` restores it;
   ``mc``: every saved snapshot of each target seed's prior seed (up to ``--prior-step``) is
   rolled out on the target task and a value net is fit to their returns (HuRL-MC)."""
-  from tapjax import priors
-  from tapjax.envs import make_env
-  from tapjax.heuristics import fit_mc_heuristic
-
   if config.hurl_heuristic == "critic":
     return priors.load_prior(config)
   run_dir, prior, prior_seeds = priors.open_prior(config)

@@ -50,12 +50,11 @@ def make_base(config: Any, prior: Any = None) -> Method:
 
 
 def make_tap_self(config: Any, prior: Any = None) -> Method:
-  del prior
-  eta = config.shaping_scale
+  del config, prior
 
   def apply(state: None, x: ShapingInput) -> Shaped:
     del state
-    d = x.batch.discount_t
+    d, eta = x.batch.discount_t, x.hp["shaping_scale"]
     return Shaped(potential_difference(d, x.values["obs_t"], x.values["obs_tm1"], eta), d, {})
 
   return Method("tap-self", apply, value_at=("obs_t", "obs_tm1"))
@@ -63,13 +62,12 @@ def make_tap_self(config: Any, prior: Any = None) -> Method:
 
 def make_frozen(config: Any, prior: Any) -> Method:
   """TAP-Same/Cross: the prior's value function ``prior.phi`` on its frozen params."""
-  eta = config.shaping_scale
 
   def init(frozen: Any) -> Any:
     return frozen  # never updated: the potential's params, one seed's slice
 
   def apply(frozen: Any, x: ShapingInput) -> Shaped:
-    b, d = x.batch, x.batch.discount_t
+    b, d, eta = x.batch, x.batch.discount_t, x.hp["shaping_scale"]
     return Shaped(shaping_reward(prior.phi, frozen, b.obs_tm1, b.obs_t, d, eta), d, {})
 
   return Method(config.shaping, apply, init=init)
