@@ -6,12 +6,13 @@ checked against it (tests/test_imports.py): ``tapjax.agents`` against ``ALGOS``,
 ``tapjax.tasks``, the task table (data as well).
 """
 
-ALGOS = ("td3", "d4pg")
+ALGOS = ("td3", "d4pg", "sac")
 """Base algorithms (``tapjax.agents``)."""
 
-DEFAULT_POLICY_FREQ = {"td3": 2, "d4pg": 1}
+DEFAULT_POLICY_FREQ = {"td3": 2, "d4pg": 1, "sac": 1}
 """Each algorithm's actor/target update period, which ``TrainConfig.policy_freq = 0`` resolves
-to (``tapjax.config.resolve``): TD3's delayed actor (paper Table 1), D4PG's every update."""
+to (``tapjax.config.resolve``): TD3's delayed actor (paper Table 1), D4PG's and SAC's every
+update."""
 
 SHAPINGS = ("base", "tap-self", "tap-same", "tap-cross", "hurl", "dpbrs")
 """Shaping methods (``tapjax.shaping.METHODS``)."""

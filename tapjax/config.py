@@ -58,7 +58,8 @@ class TrainConfig:
     ),
   ] = "cartpole_balance"
   algo: Annotated[str, _choices(ALGOS)] = "td3"
-  """Base algorithm: td3 (paper Table 1) or d4pg (Table 2: categorical critic)."""
+  """Base algorithm: td3 (paper Table 1), d4pg (Table 2: categorical critic) or sac (soft
+  actor-critic with automatic temperature, not in the paper: tapjax.agents.sac)."""
   shaping: Annotated[str, _choices(SHAPINGS)] = "tap-self"
   """Shaping method: base (none), tap-self (live target networks as potential), tap-same or
   tap-cross (frozen target networks of the --prior run, same task / another task), hurl

@@ -5,12 +5,12 @@ by name in ``AGENTS``. Adding an algorithm is its module, one line here and its 
 ``tapjax.choices.ALGOS``.
 """
 
-from tapjax.agents import d4pg, td3
+from tapjax.agents import d4pg, sac, td3
 from tapjax.agents.base import Agent, TargetParams
 from tapjax.choices import ALGOS
 from tapjax.errors import TapjaxError
 
-AGENTS = {"td3": td3, "d4pg": d4pg}
+AGENTS = {"td3": td3, "d4pg": d4pg, "sac": sac}
 
 
 def _module(config):
