@@ -15,7 +15,7 @@ NOTEBOOK_ARGS ?=
 # pytest-xdist workers: XLA compiles on one core, and compiles dominate the suite.
 TEST_WORKERS ?= 2
 
-.PHONY: venv metaworld-venv train test bench notebook notebooks lint format clean clean-runs
+.PHONY: venv metaworld-venv train test test-fast bench notebook notebooks lint format clean clean-runs
 
 venv: $(STAMP)
 
@@ -46,6 +46,11 @@ train: $(STAMP)
 
 test: $(STAMP) $(METAWORLD_STAMP)
 	$(PY) -m pytest tests -n $(TEST_WORKERS) --dist loadgroup --durations=15
+
+# The quick loop: every test not marked slow (a test is marked slow where it compiles a trainer
+# of its own, runs a subprocess or a ground-truth simulator; `make test` runs them all).
+test-fast: $(STAMP)
+	$(PY) -m pytest tests -n $(TEST_WORKERS) --dist loadgroup -m "not slow" --durations=10
 
 bench: $(STAMP)
 	$(VENV)/bin/tapjax bench --task $(TASK) $(BENCH_ARGS)

@@ -27,6 +27,7 @@ import numpy as np
 
 from tapjax import stats
 from tapjax.errors import TapjaxError
+from tapjax.presets import paper_budget
 from tapjax.report import (
   PAIRING_FIELDS,
   Variant,
@@ -38,6 +39,7 @@ from tapjax.report import (
   compare,
   paired,
 )
+from tapjax.tasks import PLAYGROUND_PREFIX
 
 ALPHA = 0.05
 LEDGER_FORMAT = 1
@@ -425,8 +427,6 @@ def ledger_results(ledger: Ledger, reps: int = stats.REPS, seed: int = 0) -> dic
 
 
 def _setting(claim: Claim) -> str:
-  from tapjax.envs import PLAYGROUND_PREFIX
-
   suite = "Playground's port" if claim.task.startswith(PLAYGROUND_PREFIX) else "tapjax's own port"
   return f"{claim.task.removeprefix(PLAYGROUND_PREFIX)}, {claim.algo} ({suite})"
 
@@ -437,8 +437,6 @@ def _m(step: int) -> str:
 
 
 def _budget_of(claim: Claim) -> str:
-  from tapjax.presets import paper_budget
-
   paper = paper_budget(claim.task)
   if paper is None:
     return f"{_m(claim.steps)} steps"

@@ -42,8 +42,9 @@ USAGE = """usage: tapjax {train,tasks,maze,bench,eval,report} ...   (tapjax --ve
 # Paragraphs without line breaks: the terminal wraps them (tyro keeps hard breaks as they are).
 TRAIN_DESCRIPTION = "\n".join(
   (
-    "Train TD3 or D4PG on an MJX DeepMind Control task with a reward-shaping method: TAP-Self, "
-    "TAP-Same or TAP-Cross (the TAP paper), the HuRL or DPBRS baselines, or none (base). All "
+    "Train TD3, D4PG or SAC on an MJX DeepMind Control task with a reward-shaping method: "
+    "TAP-Self, TAP-Same or TAP-Cross (the TAP paper), the HuRL or DPBRS baselines, or none "
+    "(base). All "
     "--seeds (and --sweep grid points) train together in one process, vmapped. Without --out "
     "the run goes to a new runs/TASK-ALGO-SHAPING-YYYYmmdd-HHMMSS (printed).",
     "--resume RUN_DIR: continue a run from its last checkpoint (only --progress, --tensorboard "

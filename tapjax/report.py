@@ -46,7 +46,9 @@ from typing import Any
 import numpy as np
 
 from tapjax import plotting, rundir, stats
+from tapjax.config import read_saved
 from tapjax.errors import TapjaxError, check_out_dir
+from tapjax.presets import paper_budget
 from tapjax.tasks import file_safe
 
 # Config fields that fix a seed's initial networks, random start-up actions and evaluation
@@ -118,8 +120,6 @@ def _run_dirs(path: Path) -> list[Path]:
 def _config(d: Path) -> dict[str, Any]:
   if not (d / rundir.CONFIG).exists():
     raise TapjaxError(f"{d} has an evals.csv but no config.json: not a tapjax run directory")
-  from tapjax.config import read_saved
-
   return read_saved(json.loads((d / rundir.CONFIG).read_text()))
 
 
@@ -250,8 +250,6 @@ def compare(
 
 
 def _budget(config: dict[str, Any], last: int) -> str:
-  from tapjax.presets import paper_budget
-
   paper = paper_budget(config["task"])
   if paper is None:
     return f"{_k(last)} steps"

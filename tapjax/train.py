@@ -41,6 +41,7 @@ from tapjax.validation import validate
 
 __all__ = [
   "CompiledTrainer",
+  "Logger",
   "RunResult",
   "TrainState",
   "Trainer",
@@ -206,21 +207,91 @@ class _StopOnSignal:
     self._old = {}
 
 
-def _write_outputs(groups: list[_Group], evals: list, metrics_rows: list) -> None:
-  """Each group's evals.csv and metrics.csv (``evals[g]``, ``metrics_rows[g]``: its rows)."""
-  for group, e, m in zip(groups, evals, metrics_rows, strict=True):
-    rundir.write_csv(group.out / rundir.EVALS, e)
-    rundir.write_csv(group.out / rundir.METRICS, m)
+class Logger:
+  """What ``run`` tells whoever watches a run (``run(..., loggers=[...])``): override either.
+  Arrays are per member ([members], point-major as ``tapjax.sweep``); ``tapjax.board.Board``
+  (TensorBoard) is one."""
+
+  def chunk(self, step: int, metrics: dict[str, np.ndarray]) -> None:
+    """After each chunk, ending at ``step``: its metrics (``Trainer.metric_names``)."""
+
+  def evaluation(self, step: int, returns: np.ndarray) -> None:
+    """After each evaluation: every member's mean return."""
 
 
-def _interrupt(out, groups, step, states, evals, metrics_rows, config, signum) -> Interrupted:
+class _Record:
+  """A run's rows per group (evals.csv, metrics.csv), its wall clock, and its loggers."""
+
+  def __init__(self, groups: list[_Group], seeds: np.ndarray, loggers: list[Any]):
+    self.groups, self.seeds, self.loggers = groups, seeds, loggers
+    self.evals: list[list[dict[str, Any]]] = [[] for _ in groups]
+    self.metrics: list[list[dict[str, Any]]] = [[] for _ in groups]
+    self.t_start, self.wall_offset = time.perf_counter(), 0.0
+    self.names = [  # how errors name a member: '3', or '3 of critic_lr=0.001' in a sweep
+      f"{seeds[m]}" + (f" of {g.point.name}" if g.point.name else "")
+      for g in groups
+      for m in range(g.members.start, g.members.stop)
+    ]
+
+  def wall(self) -> float:
+    return self.wall_offset + time.perf_counter() - self.t_start
+
+  def read(self, step: int) -> None:
+    """A resumed run's rows up to ``step``, and its wall clock from there."""
+    self.evals, self.metrics = (
+      [[r for r in rundir.read_csv(g.out / name) if r["step"] <= step] for g in self.groups]
+      for name in (rundir.EVALS, rundir.METRICS)
+    )
+    self.wall_offset = max([r["wall_time"] for e in self.evals for r in e], default=0.0)
+
+  def last_eval(self) -> float:
+    return float(np.mean([e[-1]["return"] for e in self.evals if e]))
+
+  def evaluation(self, step: int, scores: dict[str, Any]) -> float:
+    """Rows of one evaluation (``{"return": [members, episodes], "success"?: ...}``); returns
+    the mean over members."""
+    returns, success = np.asarray(scores["return"]), scores.get("success")
+    w = round(self.wall(), 2)
+    for logger in self.loggers:
+      logger.evaluation(step, returns.mean(axis=1))
+    for g, group in enumerate(self.groups):
+      for m in range(group.members.start, group.members.stop):
+        row = {"step": step, "seed": int(self.seeds[m]), "return": float(returns[m].mean())}
+        if success is not None:  # Meta-World's: the fraction of episodes that succeeded
+          row["success"] = float(np.asarray(success[m]).mean())
+        self.evals[g].append(row | {"wall_time": w})
+    return float(returns.mean())
+
+  def chunk(self, step: int, metrics: dict[str, np.ndarray]) -> None:
+    for logger in self.loggers:
+      logger.chunk(step, metrics)
+    for g, group in enumerate(self.groups):
+      for i in range(group.members.start, group.members.stop):
+        row = {k: float(np.asarray(v)[i]) for k, v in metrics.items()}
+        self.metrics[g].append({"step": step, "seed": int(self.seeds[i]), **row})
+
+  def write(self) -> None:
+    """Each group's evals.csv and metrics.csv."""
+    for group, e, m in zip(self.groups, self.evals, self.metrics, strict=True):
+      rundir.write_csv(group.out / rundir.EVALS, e)
+      rundir.write_csv(group.out / rundir.METRICS, m)
+
+  def rows(self) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """All rows, each with its sweep point's values (``RunResult.evals``, ``.metrics``)."""
+    return tuple(
+      [r | g.point.values for g, e in zip(self.groups, rows, strict=True) for r in e]
+      for rows in (self.evals, self.metrics)
+    )
+
+
+def _interrupt(out, record: _Record, step, states, config, signum) -> Interrupted:
   """Saves everything at ``step`` so ``--resume`` continues exactly, and says how."""
   from tapjax import checkpoint
 
   name = signal.Signals(signum).name
   if out is None:
     return Interrupted(f"stopped by {name} at step {step}; no --out, nothing saved", signum)
-  _write_outputs(groups, evals, metrics_rows)
+  record.write()
   checkpoint.save(
     out / rundir.CHECKPOINTS, step, states, config.keep_checkpoints, config.checkpoint_buffers
   )
@@ -243,15 +314,6 @@ def _nonfinite_error(out, step, bad_members) -> TapjaxError:
   )
 
 
-def _member_names(groups: list[_Group], seeds: np.ndarray) -> list[str]:
-  """'3', or '3 of critic_lr=0.001' in a sweep: how errors name a member."""
-  return [
-    f"{seeds[m]}" + (f" of {g.point.name}" if g.point.name else "")
-    for g in groups
-    for m in range(g.members.start, g.members.stop)
-  ]
-
-
 def _progress(last_eval: float, metrics: dict[str, np.ndarray] | None) -> dict[str, str]:
   """What the progress bar (or the per-evaluation line) shows: the last evaluation's mean
   return, and the last chunk's critic loss and mean Q over members ('-' before any update)."""
@@ -272,90 +334,160 @@ def _save_potentials(groups: list[_Group], step: int, target_params: Any) -> Non
     save_potential(group.out, step, jax.tree.map(lambda x, m=group.members: x[m], host))
 
 
-def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False) -> RunResult:
+def _check_chunk(out, record: _Record, step: int, finite: np.ndarray, states) -> None:
+  """Stops the run at a chunk whose losses or params went non-finite, or whose compact replay
+  lost episode boundaries, saying which members."""
+  if not finite.all():
+    if out is not None:
+      record.write()
+    raise _nonfinite_error(
+      out, step, [n for n, ok in zip(record.names, finite, strict=True) if not ok]
+    )
+  overflow = np.asarray(jax.device_get(replay_lib.overflowed(states.replay)))
+  if overflow.any():  # [members] (a scalar False for the two-array layout)
+    lost = ", ".join(n for n, o in zip(record.names, overflow, strict=True) if o)
+    raise TapjaxError(
+      f"replay buffer of seed(s) {lost} lost episode boundaries at step {step}: more than "
+      f"{replay_lib.FAULT_SLACK} physics faults within its window; rerun with --no-compact-replay"
+    )
+
+
+def _compile(plan, collect: bool) -> CompiledTrainer:
+  config, t_start = plan.config, time.perf_counter()
+  print(
+    f"tapjax: compiling {config.algo} {config.shaping} on {config.task} for {plan.members} "
+    "member(s) (XLA; about 1-5 min on a 2-core CPU, less from a warm compilation cache)",
+    file=sys.stderr,
+    flush=True,
+  )
+  compiled = compile_trainer(plan.trainer, plan.mesh())
+  compiled = precompile(compiled, plan.seeds, plan.prior_params, collect, plan.hp)
+  print(f"tapjax: compiled in {time.perf_counter() - t_start:.1f} s", file=sys.stderr, flush=True)
+  return compiled
+
+
+def _restore(config, out: Path, states, without_buffers: bool) -> tuple[Any, int, int]:
+  """The latest checkpoint; its step; and up to which step random actions refill the buffers
+  (after a checkpoint saved without them; else 0)."""
+  from tapjax import checkpoint
+
+  states, step = checkpoint.restore_latest(out / rundir.CHECKPOINTS, states, without_buffers)
+  refill_until = 0
+  if step and int(np.max(jax.device_get(states.replay.size))) == 0:  # buffers were left out
+    refill_until = step + max(config.start_steps, config.chunk_steps)
+  return states, step, refill_until
+
+
+def _save_due(config, out: Path, record: _Record, step: int, states) -> None:
+  """The checkpoint and the potentials that are due at ``step``."""
+  from tapjax import checkpoint
+
+  if config.checkpoint_every and step % config.checkpoint_every == 0:
+    record.write()
+    checkpoint.save(
+      out / rundir.CHECKPOINTS, step, states, config.keep_checkpoints, config.checkpoint_buffers
+    )
+  if config.potential_every and step % config.potential_every == 0:
+    _save_potentials(record.groups, step, states.agent.target_params)
+
+
+def _finish(config, out: Path, record: _Record, step: int, states, prior) -> None:
+  """The end of a run: CSVs, its checkpoint and potentials, and each group's plot and summary
+  (a sweep's top level: every point on one plot, and an index)."""
+  from tapjax import checkpoint, plotting
+
+  record.write()
+  if step not in checkpoint.steps(out / rundir.CHECKPOINTS):
+    checkpoint.save(
+      out / rundir.CHECKPOINTS, step, states, config.keep_checkpoints, config.checkpoint_buffers
+    )
+  groups, evals = record.groups, record.evals
+  unsaved = [g for g in groups if step not in checkpoint.steps(g.out / rundir.POTENTIALS)]
+  if unsaved:
+    _save_potentials(unsaved, step, states.agent.target_params)
+  finals = [float(np.mean([r["return"] for r in e if r["step"] == step])) for e in evals]
+  curve_of = (config.algo, config.task, config.episode_length)
+  wall = round(record.wall(), 1)
+  for g, group in enumerate(groups):
+    label = group.point.name or config.shaping
+    plotting.run_plot({label: evals[g]}, group.out / rundir.CURVE, *curve_of)
+    summary = {
+      "steps": step,
+      "seeds": config.seeds,
+      "wall_time_s": wall,
+      "final_eval_mean": finals[g],
+    }
+    if group.point.name:
+      summary = {"sweep_point": group.point.values, **summary}
+    if prior is not None:  # which prior stage and seeds shaped this run
+      summary |= {"prior_step": prior.step, "prior_seeds": list(prior.prior_seeds)}
+      if prior.fit_loss is not None:  # HuRL-MC: final regression MSE of h per seed
+        summary["heuristic_fit_mse"] = [round(float(x), 6) for x in prior.fit_loss]
+    (group.out / rundir.SUMMARY).write_text(json.dumps(summary, indent=2))
+  if len(groups) > 1:
+    points = {g.point.name: e for g, e in zip(groups, evals, strict=True)}
+    plotting.run_plot(points, out / rundir.CURVE, *curve_of)
+    index = {
+      "steps": step,
+      "seeds": config.seeds,
+      "wall_time_s": wall,
+      "points": [
+        {"dir": g.point.name, **g.point.values, "final_eval_mean": final}
+        for g, final in zip(groups, finals, strict=True)
+      ],
+    }
+    (out / rundir.SUMMARY).write_text(json.dumps(index, indent=2))
+
+
+def run(
+  config: TrainConfig,
+  resume: bool = False,
+  without_buffers: bool = False,
+  loggers: tuple[Logger, ...] = (),
+) -> RunResult:
   """Trains every member of ``config`` (its ``--sweep`` grid points x ``seeds`` seeds) in one
   process, sharded over ``config.devices`` local devices; writes the run directory if
   ``config.out`` (a sweep's points in its subdirectories, the checkpoints of all members at
-  its top).
+  its top), and tells each of ``loggers`` (``Logger``) every chunk and evaluation.
 
   ``resume`` continues from the latest checkpoint, on any device count; ``without_buffers``
   accepts one saved with ``checkpoint_buffers=False``: the buffers restart empty and the next
   ``start_steps`` (at least one chunk) are collected with random actions, without updates, as
   at a run's start.
   """
-  from tapjax import checkpoint, plotting
+  from tapjax import checkpoint
 
   config = resolve(config)
   validate(config)
-  if resume:
-    config = _resume(config)
-  else:
+  config = _resume(config) if resume else config
+  if not resume:
     _check_out(config)
   plan = make_plan(config)
-  prior, seeds, hp, prior_params = plan.prior, plan.seeds, plan.hp, plan.prior_params
-  mesh = plan.mesh()
   out = Path(config.out) if resume else _prepare_out(config)  # after every check of the input
   if out is not None and not resume:
     print(f"tapjax: writing to {out}", file=sys.stderr, flush=True)
   groups = _groups(config, out)
-  names = _member_names(groups, seeds)
   saved = checkpoint.steps(out / rundir.CHECKPOINTS) if resume else []
-  collect = not saved or saved[-1] < config.start_steps or without_buffers
-  t_start = time.perf_counter()
-  print(
-    f"tapjax: compiling {config.algo} {config.shaping} on {config.task} for {len(seeds)} "
-    "member(s) (XLA; about 1-5 min on a 2-core CPU, less from a warm compilation cache)",
-    file=sys.stderr,
-    flush=True,
-  )
-  compiled = precompile(compile_trainer(plan.trainer, mesh), seeds, prior_params, collect, hp)
-  print(f"tapjax: compiled in {time.perf_counter() - t_start:.1f} s", file=sys.stderr, flush=True)
-  states = compiled.init(seeds, prior_params)
-  evals: list[list[dict[str, Any]]] = [[] for _ in groups]  # per group
-  metrics_rows: list[list[dict[str, Any]]] = [[] for _ in groups]
-  wall_offset = 0.0
-  step = 0
-  refill_until = 0  # random-action collection (no updates) up to here, after a buffer-less resume
+  compiled = _compile(plan, not saved or saved[-1] < config.start_steps or without_buffers)
+  states = compiled.init(plan.seeds, plan.prior_params)
+  step, refill_until = 0, 0  # refill: random actions up to there, after a buffer-less resume
   if resume:
-    states, step = checkpoint.restore_latest(out / rundir.CHECKPOINTS, states, without_buffers)
-    if step and int(np.max(jax.device_get(states.replay.size))) == 0:  # buffers were left out
-      refill_until = step + max(config.start_steps, config.chunk_steps)
-    evals = [
-      [r for r in rundir.read_csv(g.out / rundir.EVALS) if r["step"] <= step] for g in groups
-    ]
-    metrics_rows = [
-      [r for r in rundir.read_csv(g.out / rundir.METRICS) if r["step"] <= step] for g in groups
-    ]
-    wall_offset = max([r["wall_time"] for e in evals for r in e], default=0.0)
-
-  def wall():
-    return wall_offset + time.perf_counter() - t_start
-
+    states, step, refill_until = _restore(config, out, states, without_buffers)
   board = None
   if out is not None and config.tensorboard:
     from tapjax.board import Board
 
     board = Board([(g.out, g.members) for g in groups], step if resume else None)
+  record = _Record(groups, plan.seeds, [*loggers, *([board] if board else [])])
+  if resume:
+    record.read(step)
 
-  def do_eval(states, step):
-    scores = jax.device_get(compiled.evaluate(states))  # {"return": [members, episodes], ...}
-    returns = np.asarray(scores["return"])
-    success = scores.get("success")  # Meta-World's: the fraction of episodes that succeeded
-    w = wall()
-    if board is not None:
-      board.evaluation(step, returns.mean(axis=1))
-    for g, group in enumerate(groups):
-      for m in range(group.members.start, group.members.stop):
-        row = {"step": step, "seed": int(seeds[m]), "return": float(returns[m].mean())}
-        if success is not None:
-          row["success"] = float(np.asarray(success[m]).mean())
-        evals[g].append(row | {"wall_time": round(w, 2)})
-    return float(returns.mean())
+  def evaluate(states, step: int) -> float:
+    return record.evaluation(step, jax.device_get(compiled.evaluate(states)))
 
-  last_eval = do_eval(states, 0) if step == 0 else np.mean([e[-1]["return"] for e in evals if e])
+  last_eval = evaluate(states, 0) if step == 0 else record.last_eval()
   if out is not None:
-    _write_outputs(groups, evals, metrics_rows)
-
+    record.write()
   bar = None
   if config.progress:
     from tqdm.auto import tqdm
@@ -365,103 +497,36 @@ def run(config: TrainConfig, resume: bool = False, without_buffers: bool = False
   stop = _StopOnSignal()
   try:
     while step < config.steps:
-      states, m = advance(compiled, config, states, step, refill_until, hp)
+      states, m = advance(compiled, config, states, step, refill_until, plan.hp)
       step += config.chunk_steps
       m = jax.device_get(m)
       finite = np.asarray(m.pop("finite"))
-      if board is not None:
-        board.chunk(step, m)
-      for g, group in enumerate(groups):
-        for i in range(group.members.start, group.members.stop):
-          row = {k: float(np.asarray(v)[i]) for k, v in m.items()}
-          metrics_rows[g].append({"step": step, "seed": int(seeds[i]), **row})
-      if not finite.all():
-        if out is not None:
-          _write_outputs(groups, evals, metrics_rows)
-        raise _nonfinite_error(
-          out, step, [n for n, ok in zip(names, finite, strict=True) if not ok]
-        )
-      overflow = np.asarray(jax.device_get(replay_lib.overflowed(states.replay)))
-      if overflow.any():  # [members] (a scalar False for the two-array layout)
-        lost = ", ".join(n for n, o in zip(names, overflow, strict=True) if o)
-        raise TapjaxError(
-          f"replay buffer of seed(s) {lost} "
-          f"lost episode boundaries at step {step}: more than {replay_lib.FAULT_SLACK} physics "
-          "faults within its window; rerun with --no-compact-replay"
-        )
+      record.chunk(step, m)
+      _check_chunk(out, record, step, finite, states)
       if step % config.eval_every == 0 or step == config.steps:
-        last_eval = do_eval(states, step)
+        last_eval = evaluate(states, step)
         if bar is None:
           shown = _progress(last_eval, m)
           print(
             f"step {step}: eval mean {shown['eval']}, critic loss {shown['loss']}, "
-            f"mean Q {shown['q']}, wall {wall():.0f}s",
+            f"mean Q {shown['q']}, wall {record.wall():.0f}s",
             flush=True,
           )
         if out is not None:
-          _write_outputs(groups, evals, metrics_rows)
-      if out is not None and config.checkpoint_every and step % config.checkpoint_every == 0:
-        _write_outputs(groups, evals, metrics_rows)
-        checkpoint.save(
-          out / rundir.CHECKPOINTS, step, states, config.keep_checkpoints, config.checkpoint_buffers
-        )
-      if out is not None and config.potential_every and step % config.potential_every == 0:
-        _save_potentials(groups, step, states.agent.target_params)
+          record.write()
+      if out is not None:
+        _save_due(config, out, record, step, states)
       if bar is not None:
         bar.update(config.chunk_steps)
         bar.set_postfix(_progress(last_eval, m))
       if stop.signum is not None and step < config.steps:
-        raise _interrupt(out, groups, step, states, evals, metrics_rows, config, stop.signum)
+        raise _interrupt(out, record, step, states, config, stop.signum)
   finally:
     stop.restore()
     if bar is not None:
       bar.close()
     if board is not None:
       board.close()
-
   if out is not None:
-    _write_outputs(groups, evals, metrics_rows)
-    if step not in checkpoint.steps(out / rundir.CHECKPOINTS):
-      checkpoint.save(
-        out / rundir.CHECKPOINTS, step, states, config.keep_checkpoints, config.checkpoint_buffers
-      )
-    unsaved = [g for g in groups if step not in checkpoint.steps(g.out / rundir.POTENTIALS)]
-    if unsaved:
-      _save_potentials(unsaved, step, states.agent.target_params)
-    finals = [float(np.mean([r["return"] for r in e if r["step"] == step])) for e in evals]
-    curve_of = (config.algo, config.task, config.episode_length)
-    for g, group in enumerate(groups):
-      label = group.point.name or config.shaping
-      plotting.run_plot({label: evals[g]}, group.out / rundir.CURVE, *curve_of)
-      summary = {
-        "steps": step,
-        "seeds": config.seeds,
-        "wall_time_s": round(wall(), 1),
-        "final_eval_mean": finals[g],
-      }
-      if group.point.name:
-        summary = {"sweep_point": group.point.values, **summary}
-      if prior is not None:  # which prior stage and seeds shaped this run
-        summary |= {"prior_step": prior.step, "prior_seeds": list(prior.prior_seeds)}
-        if prior.fit_loss is not None:  # HuRL-MC: final regression MSE of h per seed
-          summary["heuristic_fit_mse"] = [round(float(x), 6) for x in prior.fit_loss]
-      (group.out / rundir.SUMMARY).write_text(json.dumps(summary, indent=2))
-    if len(groups) > 1:  # the sweep's top level: every point on one plot, and an index
-      plotting.run_plot(
-        {g.point.name: e for g, e in zip(groups, evals, strict=True)},
-        out / rundir.CURVE,
-        *curve_of,
-      )
-      index = {
-        "steps": step,
-        "seeds": config.seeds,
-        "wall_time_s": round(wall(), 1),
-        "points": [
-          {"dir": g.point.name, **g.point.values, "final_eval_mean": final}
-          for g, final in zip(groups, finals, strict=True)
-        ],
-      }
-      (out / rundir.SUMMARY).write_text(json.dumps(index, indent=2))
-  rows = [r | g.point.values for g, e in zip(groups, evals, strict=True) for r in e]
-  mrows = [r | g.point.values for g, e in zip(groups, metrics_rows, strict=True) for r in e]
-  return RunResult(config, states, rows, mrows, out)
+    _finish(config, out, record, step, states, plan.prior)
+  return RunResult(config, states, *record.rows(), out)

@@ -117,6 +117,7 @@ def test_default_is_the_headline_rows_and_full_adds_the_rest():
   assert plan(parse_args(["--task", "cartpole_balance", "--scaling-seeds", "2"]))["scaling"]
 
 
+@pytest.mark.slow
 def test_bench_smoke_writes_json_and_table(tmp_path):
   flags = ["--task", "cartpole_balance", "--seeds", "1", "--shapings", "base", "--rounds", "2"]
   small = ["--e2e", "td3:base:1", "--chunk-steps", "10", "--buffer-size", "1000"]
@@ -160,6 +161,7 @@ def test_bench_smoke_writes_json_and_table(tmp_path):
   assert "Benchmark wall time" in table
 
 
+@pytest.mark.slow
 def test_bench_times_a_prior_method_with_a_random_prior_and_says_so(tmp_path):
   flags = ["--task", "cartpole_balance", "--seeds", "2", "--algos", "td3", "--shapings"]
   small = ["--e2e", "td3:tap-same:2", "--chunk-steps", "10", "--rounds", "2", "--e2e-rounds"]
@@ -176,6 +178,7 @@ def test_bench_times_a_prior_method_with_a_random_prior_and_says_so(tmp_path):
   )
 
 
+@pytest.mark.slow
 def test_bench_scaling_rows_grid_and_devices(tmp_path, monkeypatch):
   """The scaling rows (one process; here recorded, not run): one config, the 2x2 grid of it
   (4x the members) and that grid sharded over 2 devices, in a process with 2 forced host

@@ -12,6 +12,8 @@ from tapjax.train import advance
 
 from .conftest import TINY
 
+pytestmark = pytest.mark.slow
+
 
 def _leaves_equal(a, b):
   return all(

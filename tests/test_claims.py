@@ -12,7 +12,8 @@ from tapjax import stats
 from tapjax.claims import _verdict, ledger_markdown, ledger_report, ledger_results, load_ledger
 from tapjax.errors import TapjaxError
 from tapjax.presets import PAPER_BUDGETS, environment
-from tests.test_report import STEPS, write_run
+
+from .helpers import STEPS, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
 LEDGER = ROOT / "experiments" / "claims" / "claims.toml"

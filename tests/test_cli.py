@@ -8,34 +8,11 @@ import pytest
 
 from tapjax.cli import main
 
-TINY_FLAGS = [
-  "--task",
-  "cartpole_balance",
-  "--shaping",
-  "tap-self",
-  "--seeds",
-  "2",
-  "--steps",
-  "80",
-  "--start-steps",
-  "20",
-  "--chunk-steps",
-  "20",
-  "--eval-every",
-  "40",
-  "--eval-episodes",
-  "2",
-  "--episode-length",
-  "30",
-  "--batch-size",
-  "16",
-  "--buffer-size",
-  "1000",
-  "--hidden",
-  "32",
-  "32",
-  "--no-progress",
-]
+from .helpers import eval_rows, tiny_flags
+
+pytestmark = pytest.mark.slow
+
+TINY_FLAGS = tiny_flags(seeds=2)
 
 
 BAD = [
@@ -155,8 +132,8 @@ def test_version_and_help_say_what_the_commands_do(capsys):
   assert e.value.code == 0
   text = capsys.readouterr().out
   for expected in (
-    "Train TD3 or D4PG",
-    "--algo {td3,d4pg}",
+    "Train TD3, D4PG or SAC",
+    "--algo {td3,d4pg,sac}",
     "--shaping {base,tap-self,tap-same,tap-cross,hurl,dpbrs}",
     "--matmul-dtype {float32,bfloat16}",
     "--tap-critic {min,q1}",
@@ -178,11 +155,6 @@ def test_existing_out_needs_overwrite(tmp_path, capsys):
   assert (tmp_path / "keep.txt").read_text() == "precious"
 
 
-def _eval_rows(run_dir):
-  with (run_dir / "evals.csv").open() as f:
-    return [(r["step"], r["seed"], r["return"]) for r in csv.DictReader(f)]
-
-
 def test_resume_after_a_crash_matches_the_uninterrupted_run(tmp_path, capsys):
   import shutil
 
@@ -194,7 +166,7 @@ def test_resume_after_a_crash_matches_the_uninterrupted_run(tmp_path, capsys):
   # still hold the later rows, which resume must drop and recompute identically.
   shutil.rmtree(cut / "checkpoints" / "80")
   main(["train", "--resume", str(cut), "--no-progress"])
-  assert _eval_rows(cut) == _eval_rows(full)
+  assert eval_rows(cut) == eval_rows(full)
   # TensorBoard drops what the crashed run logged after its checkpoint: no doubled steps.
   for tag in ("train/critic_loss", "eval/return_mean"):
     assert [s for s, _ in _scalars(cut, tag)] == [s for s, _ in _scalars(full, tag)], tag
@@ -231,7 +203,7 @@ def test_sigterm_saves_a_checkpoint_and_resume_matches(tmp_path, capsys, monkeyp
   assert signal.getsignal(signum) is signal.SIG_DFL  # handlers restored
   monkeypatch.setattr(train_lib, "advance", real_advance)
   main(["train", "--resume", str(cut), "--no-progress"])
-  assert _eval_rows(cut) == _eval_rows(full)
+  assert eval_rows(cut) == eval_rows(full)
 
 
 def test_checkpoints_without_buffers_resume_only_with_the_flag(tmp_path, capsys):

@@ -314,6 +314,7 @@ def test_probe_mean_converges_to_the_analytic_value():
   np.testing.assert_allclose(q[-100:].mean(), 10.0 - phi_prior, atol=0.05)
 
 
+@pytest.mark.slow
 def test_tiny_d4pg_tap_self_run_end_to_end():
   """With 3-step returns (the replay windows are checked in test_replay.py)."""
   from tapjax.trainer import LOOP_METRICS, advance, compile_trainer, make_trainer

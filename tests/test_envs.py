@@ -91,6 +91,7 @@ def test_saved_runs_keep_their_suite():
   assert read_saved(saved | {"task": "playground/walker_run"})["task"] == "playground/walker_run"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", sorted(RUN_UNDER_JIT))
 def test_task_resets_and_steps_under_jit(task):
   env = make_env(task, episode_length=1000)
@@ -112,6 +113,7 @@ def short_env():
   return make_env("cartpole_balance", episode_length=3)
 
 
+@pytest.mark.slow
 def test_truncation_carries_true_last_observation_and_resets_fresh(short_env):
   env = short_env
   step = jax.jit(env.step)
@@ -141,6 +143,7 @@ def inner_step_obs(env, state, action):
   return jax.jit(load_task("cartpole_balance").step)(state.pipeline, action).obs
 
 
+@pytest.mark.slow
 def test_nan_physics_is_reset_counted_and_never_stored(short_env):
   env = short_env
   state = jax.jit(env.reset)(jax.random.PRNGKey(1))

@@ -17,39 +17,13 @@ import tapjax.train
 from tapjax import checkpoint
 from tapjax.cli import main
 
-pytestmark = pytest.mark.xdist_group("faults")
+from .helpers import tiny_flags
+
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("faults")]
 
 FLAGS = [
-  "--task",
-  "cartpole_balance",
-  "--shaping",
-  "tap-self",
-  "--seeds",
-  "1",
-  "--steps",
-  "80",
-  "--start-steps",
-  "20",
-  "--chunk-steps",
-  "20",
-  "--eval-every",
-  "40",
-  "--eval-episodes",
-  "2",
-  "--episode-length",
-  "30",
-  "--batch-size",
-  "16",
-  "--buffer-size",
-  "1000",
-  "--hidden",
-  "8",
-  "--checkpoint-every",
-  "40",
-  "--keep-checkpoints",
-  "2",
-  "--no-progress",
-  "--no-tensorboard",
+  *tiny_flags(hidden=(8,)),
+  *("--checkpoint-every", "40", "--keep-checkpoints", "2", "--no-tensorboard"),
 ]
 
 

@@ -12,7 +12,7 @@ import pytest
 from tapjax.networks import MLP, make_networks
 
 from .conftest import tiny
-from .test_trainer import _max_abs_diff, _seed
+from .helpers import max_abs_diff, member
 
 pytestmark = pytest.mark.xdist_group("matmul_dtype")
 
@@ -152,6 +152,7 @@ def _train(compiled, config, seeds, chunks=3):
   return states
 
 
+@pytest.mark.slow
 def test_bf16_seed_inside_vmapped_run_matches_seed_alone_and_differs_from_float32(
   tiny_compiled,
 ):
@@ -161,10 +162,10 @@ def test_bf16_seed_inside_vmapped_run_matches_seed_alone_and_differs_from_float3
   from tapjax.train import compile_trainer, make_trainer
 
   compiled = compile_trainer(make_trainer(BF16_TINY))
-  a = _seed(_train(compiled, BF16_TINY, [0, 1, 2]), 2)
-  b = _seed(_train(compiled, BF16_TINY, [2]), 0)
-  assert _max_abs_diff(a, b) <= 1e-5
-  f32 = _seed(_train(tiny_compiled, BF16_TINY, [2]), 0)
-  assert _max_abs_diff(f32.agent.critic_params, b.agent.critic_params) > 1e-4
+  a = member(_train(compiled, BF16_TINY, [0, 1, 2]), 2)
+  b = member(_train(compiled, BF16_TINY, [2]), 0)
+  assert max_abs_diff(a, b) <= 1e-5
+  f32 = member(_train(tiny_compiled, BF16_TINY, [2]), 0)
+  assert max_abs_diff(f32.agent.critic_params, b.agent.critic_params) > 1e-4
   # The train state is float32 in both (params, Adam moments, targets, replay).
   assert [x.dtype for x in jax.tree.leaves(b)] == [x.dtype for x in jax.tree.leaves(f32)]

@@ -11,6 +11,8 @@ import pytest
 from tapjax import parallel
 from tapjax.errors import TapjaxError
 
+pytestmark = pytest.mark.slow
+
 
 def test_device_count_divides_the_members():
   assert parallel.choose_devices(0, 10, 4) == 2  # all that divide: 2 of 4

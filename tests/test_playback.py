@@ -15,7 +15,7 @@ from .conftest import tiny
 
 # Its fixture trains the same tiny 2-seed run as test_priors.py's: one xdist group, one worker,
 # so the second compile is read from that worker's compilation cache.
-pytestmark = pytest.mark.xdist_group("priors")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("priors")]
 
 
 @pytest.fixture(scope="module")

@@ -68,7 +68,7 @@ from tests.port_checks import (
   resynced_deviation,
 )
 
-pytestmark = pytest.mark.xdist_group("port_cartpole")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("port_cartpole")]
 
 TASK_NAMES = ("balance", "balance_sparse", "swingup", "swingup_sparse")
 RESYNC_STEPS = 100  # per env, off the slider limits

@@ -62,7 +62,7 @@ from tests.port_checks import (
 
 # One worker runs this module in order: test_one_compilation counts the compilations of the
 # tests before it, which under load distribution could run on the other worker.
-pytestmark = pytest.mark.xdist_group("port_finger")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("port_finger")]
 
 TASK_NAMES = ("spin", "turn_easy", "turn_hard")
 SIZES = {"spin": (9, 2), "turn_easy": (12, 2), "turn_hard": (12, 2)}

@@ -54,7 +54,7 @@ from tests.port_checks import (
 
 # One worker runs this module in order: test_one_compilation counts the compilations of the
 # tests before it.
-pytestmark = pytest.mark.xdist_group("port_fish")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("port_fish")]
 
 SIZES = {"fish_upright": (21, 5), "fish_swim": (24, 5)}
 RESYNC_STEPS = 60

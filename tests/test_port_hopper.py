@@ -62,7 +62,7 @@ from tests.port_checks import (
   summary,
 )
 
-pytestmark = pytest.mark.xdist_group("port_hopper")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("port_hopper")]
 
 TASKS_HOPPING = {"stand": False, "hop": True}
 RIG_TASK = "hop"

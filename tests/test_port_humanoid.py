@@ -62,7 +62,7 @@ from tests.port_checks import (
 
 # One worker runs this module in order: test_one_compilation counts the compilations of the
 # tests before it.
-pytestmark = pytest.mark.xdist_group("port_humanoid")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("port_humanoid")]
 
 TASK_NAMES = ("stand", "walk", "run")
 RESYNC_STEPS = 40

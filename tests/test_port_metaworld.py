@@ -36,7 +36,7 @@ from tapjax.evaluate import make_evaluate
 from tapjax.ports import metaworld_reach as mw
 from tests.port_checks import assert_same_distribution
 
-pytestmark = pytest.mark.xdist_group("port_metaworld")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("port_metaworld")]
 
 ROOT = Path(__file__).parents[1]
 SCRIPT = ROOT / "tests" / "scripts" / "metaworld_reach_reference.py"

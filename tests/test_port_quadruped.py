@@ -50,7 +50,7 @@ from tests.port_checks import (
 
 # One worker runs this module in order: test_one_compilation counts the compilations of the
 # tests before it, which under load distribution could run on the other worker.
-pytestmark = pytest.mark.xdist_group("ports")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ports")]
 
 RESYNC_STEPS = 60
 FREE_STEPS = 15

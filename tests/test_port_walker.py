@@ -61,7 +61,7 @@ from tests.port_checks import (
   summary,
 )
 
-pytestmark = pytest.mark.xdist_group("port_walker")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("port_walker")]
 
 TASK_SPEEDS = {"stand": 0.0, "walk": walker.WALK_SPEED, "run": walker.RUN_SPEED}
 RIG_TASK = "walk"

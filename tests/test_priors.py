@@ -18,7 +18,7 @@ from tapjax.train import make_trainer, run
 from .conftest import tiny
 
 # One xdist worker runs the whole module: its module fixture trains a run.
-pytestmark = pytest.mark.xdist_group("priors")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("priors")]
 
 
 def _equal(a, b):

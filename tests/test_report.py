@@ -9,20 +9,7 @@ from tapjax import stats
 from tapjax.errors import TapjaxError
 from tapjax.report import load, report
 
-STEPS = [0, 10_000, 20_000, 30_000, 40_000]
-
-
-def write_run(path, returns, task="cartpole_balance", seed=0, steps=STEPS, **config):
-  """A run directory as tapjax train writes one: config.json and evals.csv of [seeds, steps]."""
-  path.mkdir(parents=True)
-  cfg = {"task": task, "algo": "td3", "seed": seed, "hidden": [256, 256], "start_steps": 8000}
-  cfg |= {"eval_episodes": 5, "episode_length": 1000, "v_min": -100.0, "v_max": 100.0} | config
-  (path / "config.json").write_text(json.dumps(cfg))
-  lines = ["step,seed,return,wall_time"]
-  for i, row in enumerate(np.asarray(returns)):
-    lines += [f"{s},{seed + i},{r},1.0" for s, r in zip(steps, row, strict=True)]
-  (path / "evals.csv").write_text("\n".join(lines) + "\n")
-  return path
+from .helpers import STEPS, write_run
 
 
 def test_steps_to_threshold_holds_at_the_next_evaluation_interpolates_and_censors():

@@ -135,6 +135,7 @@ def test_sac_refuses_a_delayed_actor():
     validate(tiny(algo="sac", policy_freq=2))
 
 
+@pytest.mark.slow
 def test_tiny_sac_tap_self_run_through_the_trainer():
   from tapjax.trainer import LOOP_METRICS, advance, compile_trainer, make_trainer
 

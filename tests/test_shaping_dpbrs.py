@@ -22,7 +22,7 @@ from tapjax.shaping.dpbrs import (
 from tapjax.validation import validate
 
 from .conftest import ACTOR_STEP, bound, hp, tiny
-from .test_td3 import _batch
+from .helpers import batch_1d
 
 
 def test_shaping_by_hand_and_zero_without_a_range():
@@ -84,7 +84,7 @@ def test_update_is_the_base_update_with_the_shaped_reward(make):
   agent = make(config, nets)
   state = agent.init(jax.random.PRNGKey(0))
   g_tm1 = jnp.linspace(0.0, 80.0, 8)
-  batch = _batch(jax.random.PRNGKey(1))._replace(extras={"g_tm1": g_tm1})
+  batch = batch_1d(jax.random.PRNGKey(1))._replace(extras={"g_tm1": g_tm1})
   returns_range = jnp.array([20.0, 90.0])
   key = jax.random.PRNGKey(2)
   got, metrics = agent.update(
@@ -107,6 +107,7 @@ def test_config_refuses_n_step_and_a_prior():
     validate(tiny(shaping="dpbrs", prior="runs/x"))
 
 
+@pytest.mark.slow
 def test_loop_stores_returns_so_far_and_normalises_with_completed_episodes():
   """Tiny run (episodes of 30 steps, chunks of 20, 4 chunks): the buffer's g_tm1 is each
   episode's running return, the range is the min/max of the completed episodes' returns,

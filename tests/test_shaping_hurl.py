@@ -17,7 +17,7 @@ from tapjax.shaping.hurl import heuristic_terms, hurl_lambda, schedule
 from tapjax.validation import validate
 
 from .conftest import ACTOR_STEP, CRITIC_ONLY, bound, hp, tiny
-from .test_td3 import _batch
+from .helpers import batch_1d
 
 
 def _lambda_by_hand(updates, lambda0, epoch_updates, n_epochs):
@@ -78,7 +78,7 @@ def test_td3_hurl_target_by_hand_and_lambda0_one_is_base_exactly():
   state = agent.init(jax.random.PRNGKey(0))
   state = state.replace(target_params=_targets(nets, 2), updates=jnp.int32(25))  # epoch 1
   prior = _targets(nets, 4)
-  batch, key = _batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2)
+  batch, key = batch_1d(jax.random.PRNGKey(1)), jax.random.PRNGKey(2)
   _, metrics = update(state, batch, prior, key, CRITIC_ONLY)
 
   lam = _lambda_by_hand(25, 0.7, 20, 3)
@@ -114,7 +114,7 @@ def test_d4pg_hurl_target_mean_by_hand():
     target_params=_targets(nets, 2), updates=jnp.int32(25)
   )  # epoch 1 of 3: lam < 1
   prior = _targets(nets, 4)
-  batch = _batch(jax.random.PRNGKey(1))
+  batch = batch_1d(jax.random.PRNGKey(1))
   _, metrics = update(state, batch, prior, jax.random.PRNGKey(2), CRITIC_ONLY)
 
   lam = _lambda_by_hand(25, 0.7, 20, 3)

@@ -11,8 +11,9 @@ from tapjax import sweep
 from tapjax.errors import TapjaxError
 
 from .conftest import TINY, tiny
-from .test_cli import TINY_FLAGS, _eval_rows
-from .test_trainer import _max_abs_diff, _seed
+from .helpers import eval_rows, max_abs_diff, member, tiny_flags
+
+TINY_FLAGS = tiny_flags(seeds=2)
 
 GRID = tiny(sweep=("critic_lr=1e-3,3e-4", "shaping_scale=0,1"), seed=3)
 
@@ -44,6 +45,7 @@ def test_grid_is_the_product_point_major():
   assert sweep.points(TINY) == [sweep.Point({}, "")]
 
 
+@pytest.mark.slow
 def test_each_member_matches_its_point_trained_alone(tiny_compiled):
   """Member g of a 2 x 2 grid (4 members, one jitted call) equals point g's config trained
   alone with the same seed: the sweepable fields are traced scalars in both, so both run one
@@ -53,16 +55,17 @@ def test_each_member_matches_its_point_trained_alone(tiny_compiled):
   for g, point in enumerate(sweep.points(GRID)):
     alone_config = sweep.point_config(GRID, point)
     alone, _ = _train(tiny_compiled, [3], sweep.hparams(alone_config, 1))
-    np.testing.assert_array_equal(_seed(many, g).key, _seed(alone, 0).key)
-    assert _max_abs_diff(_seed(many, g), _seed(alone, 0)) <= 1e-5, point.name
+    np.testing.assert_array_equal(member(many, g).key, member(alone, 0).key)
+    assert max_abs_diff(member(many, g), member(alone, 0)) <= 1e-5, point.name
   # The swept values act: eta = 0 shapes by exactly 0, eta = 1 does not; the learning rates
   # give different critics from the same seed.
   shaping = np.asarray(metrics[-1]["shaping_mean"])
   assert (shaping[[0, 2]] == 0).all() and (shaping[[1, 3]] != 0).all()
   critics = many.agent.critic_params
-  assert _max_abs_diff(_seed(critics, 0), _seed(critics, 2)) > 1e-4
+  assert max_abs_diff(member(critics, 0), member(critics, 2)) > 1e-4
 
 
+@pytest.mark.slow
 def test_sweep_run_writes_one_run_dir_per_point_and_resumes(tmp_path, capsys):
   from tapjax.cli import main
 
@@ -83,17 +86,17 @@ def test_sweep_run_writes_one_run_dir_per_point_and_resumes(tmp_path, capsys):
     assert (point / "potentials" / "80").is_dir()  # a prior for later runs
     with (point / "evals.csv").open() as f:
       assert [r["seed"] for r in csv.DictReader(f)] == ["0", "1"] * 3
-  before = {p["dir"]: _eval_rows(out / p["dir"]) for p in top["points"]}
+  before = {p["dir"]: eval_rows(out / p["dir"]) for p in top["points"]}
   # Lose the last 40 steps, then resume the sweep from its step-40 checkpoint.
   shutil.rmtree(out / "checkpoints" / "80")
   main(["train", "--resume", str(out), "--no-progress"])
   for name, rows in before.items():
-    assert _eval_rows(out / name) == rows, name
+    assert eval_rows(out / name) == rows, name
 
 
 BAD_SWEEPS = [
   (("hidden=64",), "--sweep cannot vary 'hidden': it changes the program's shapes"),
-  (("nope=1",), "--sweep cannot vary 'nope': no such config field; sweepable: actor_lr"),
+  (("nope=1",), "--sweep cannot vary 'nope': no such config field; sweepable: gamma, tau,"),
   (("critic_lr",), "--sweep 'critic_lr' must be NAME=V1,V2,..."),
   (("critic_lr=1e-3,x",), "values must be numbers separated by commas"),
   (("tau=0.1", "tau=0.2"), "--sweep names 'tau' twice"),

@@ -5,10 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from tapjax.agents.td3 import make_td3, td3_target
-from tapjax.envs import Transition
 from tapjax.networks import make_networks
 
 from .conftest import ACTOR_STEP, CRITIC_ONLY, bound, hp, tiny
+from .helpers import batch_1d
 
 
 def test_td3_target_clipped_double_q_and_truncation():
@@ -23,23 +23,12 @@ def test_td3_target_clipped_double_q_and_truncation():
   np.testing.assert_allclose(got, expected, rtol=1e-6)
 
 
-def _batch(key, b=8, obs_dim=5):
-  k = jax.random.split(key, 3)
-  return Transition(
-    obs_tm1=jax.random.normal(k[0], (b, obs_dim)),
-    a_tm1=jax.random.uniform(k[1], (b, 1), minval=-1, maxval=1),
-    r_t=jnp.linspace(0, 1, b),
-    discount_t=jnp.full(b, 0.99),  # a sampled batch's discount: gamma d
-    obs_t=jax.random.normal(k[2], (b, obs_dim)),
-  )
-
-
 def test_td3_update_target_smoothing_and_delayed_actor():
   config = tiny(shaping="base", hidden=(8, 8))
   nets = make_networks(5, 1, config.hidden)
   agent = make_td3(config, nets)
   state = agent.init(jax.random.PRNGKey(0))
-  batch = _batch(jax.random.PRNGKey(1))
+  batch = batch_1d(jax.random.PRNGKey(1))
   key = jax.random.PRNGKey(2)
 
   new, metrics = agent.update(state, batch, bound(config, batch), key, hp(config), CRITIC_ONLY)

@@ -3,8 +3,10 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from .conftest import TINY
+from .helpers import max_abs_diff, member
 
 
 def _train(compiled, seeds, chunks=3):
@@ -19,23 +21,7 @@ def _train(compiled, seeds, chunks=3):
   return states, metrics
 
 
-def _seed(states, i):
-  return jax.tree.map(lambda x: x[i], states)
-
-
-def _max_abs_diff(a, b):
-  diffs = jax.tree.map(
-    lambda x, y: (
-      jnp.max(jnp.abs(x.astype(jnp.float32) - y.astype(jnp.float32)))
-      if x.size
-      else jnp.float32(0.0)
-    ),
-    a,
-    b,
-  )
-  return float(max(jax.tree.leaves(diffs)))
-
-
+@pytest.mark.slow
 def test_seed_inside_vmapped_run_matches_seed_alone(tiny_compiled):
   """Seed 3 in a 4-seed run equals seed 3 trained alone (1 collect + 2 train chunks).
 
@@ -45,21 +31,22 @@ def test_seed_inside_vmapped_run_matches_seed_alone(tiny_compiled):
   """
   many, _ = _train(tiny_compiled, [0, 1, 2, 3])
   alone, _ = _train(tiny_compiled, [3])
-  a, b = _seed(many, 3), _seed(alone, 0)
+  a, b = member(many, 3), member(alone, 0)
   assert int(a.step) == int(b.step) == 3 * TINY.chunk_steps
   np.testing.assert_array_equal(a.key, b.key)
-  assert _max_abs_diff(a, b) <= 1e-5
+  assert max_abs_diff(a, b) <= 1e-5
   # ...and the seeds really are different runs.
-  assert _max_abs_diff(_seed(many, 0).agent.actor_params, a.agent.actor_params) > 1e-3
+  assert max_abs_diff(member(many, 0).agent.actor_params, a.agent.actor_params) > 1e-3
 
 
 def test_same_seed_twice_is_identical(tiny_compiled):
   s1, m1 = _train(tiny_compiled, [5])
   s2, m2 = _train(tiny_compiled, [5])
-  assert _max_abs_diff(s1, s2) == 0.0
+  assert max_abs_diff(s1, s2) == 0.0
   np.testing.assert_array_equal(m1[-1]["critic_loss"], m2[-1]["critic_loss"])
 
 
+@pytest.mark.slow
 def test_second_chunk_does_not_recompile(tiny_compiled):
   from tapjax.train import advance
 
@@ -86,6 +73,7 @@ def test_learning_step_changes_params_and_fills_buffer(tiny_compiled):
   assert np.isfinite(metrics[-1]["shaping_mean"]).all()
 
 
+@pytest.mark.slow
 def test_compact_replay_trains_exactly_as_the_two_array_layout(tiny_compiled):
   """Storing each observation once changes memory, not training: 4 chunks (2 episode ends)
   give the same agent, env and transitions as the layout that stores obs_t per row."""
@@ -100,6 +88,6 @@ def test_compact_replay_trains_exactly_as_the_two_array_layout(tiny_compiled):
   b, _ = _train(full, [0, 1], chunks=4)
   assert isinstance(a.replay, replay.CompactReplayState)
   assert isinstance(b.replay, replay.ReplayState)
-  assert _max_abs_diff((a.agent, a.env, a.key), (b.agent, b.env, b.key)) == 0.0
+  assert max_abs_diff((a.agent, a.env, a.key), (b.agent, b.env, b.key)) == 0.0
   rows = jax.vmap(lambda r: replay._rows(r, jnp.arange(TINY.capacity)))
-  assert _max_abs_diff(rows(a.replay), rows(b.replay)) == 0.0
+  assert max_abs_diff(rows(a.replay), rows(b.replay)) == 0.0
