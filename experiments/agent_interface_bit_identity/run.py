@@ -82,6 +82,7 @@ def compare(before: str, after: str) -> None:
   a, b = np.load(before), np.load(after)
   assert set(a.files) == set(b.files), sorted(set(a.files) ^ set(b.files))[:5]
   print("| case | leaves and metrics | identical |\n|---|---:|---|")
+
   def case_of(key: str) -> str:  # "CASE PATH": a path has no space, a sweep's case may
     return key.rsplit(" ", 1)[0]
 
