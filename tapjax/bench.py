@@ -501,7 +501,7 @@ def bench_prior(config: TrainConfig, prior_dir: str | None) -> tuple[Any, str]:
   target networks of this config at a random initialisation (the same passes; HuRL then
   uses them as its h). Returns (prior or None, what it is)."""
   from tapjax import shaping
-  from tapjax.priors import random_prior
+  from tapjax.shaping.priors import random_prior
 
   if not shaping.get(config.shaping).needs_prior:
     return None, ""

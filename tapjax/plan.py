@@ -19,7 +19,7 @@ from tapjax.trainer import Trainer, make_trainer
 
 class Plan(NamedTuple):
   config: TrainConfig  # resolved
-  prior: Any  # tapjax.priors.Prior, or None for a method without one
+  prior: Any  # tapjax.shaping.priors.Prior, or None for a method without one
   seeds: np.ndarray  # [members] int32, point-major (``sweep.member_seeds``)
   hp: dict[str, np.ndarray]  # {traced field: [members] float32} (``sweep.hparams``)
   prior_params: Any  # the prior's params per member, leaves [members, ...]; or None

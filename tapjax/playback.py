@@ -27,9 +27,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tapjax import checkpoint, priors, rundir, sweep
+from tapjax import checkpoint, rundir, sweep
 from tapjax.config import TrainConfig
 from tapjax.errors import TapjaxError
+from tapjax.shaping import priors
 
 GL_PACKAGES = "apt-get install libegl1 libgl1-mesa-dri"
 DEFAULT_SIZE = {"width": 320, "height": 240}  # video frames, as Playground's render
@@ -82,7 +83,7 @@ def choose_step(run_dir: Path, step: int | None) -> int:
 def load_policy(run_dir: Path, config: TrainConfig, step: int) -> Policy:
   """The actor of every seed at ``step``: the online actor of the checkpoint there (the full
   train state is restored, the frozen prior of tap-same/cross/hurl loaded as a resume does),
-  else the target actor of the saved potential (``tapjax.priors.restore_targets``)."""
+  else the target actor of the saved potential (``tapjax.shaping.priors.restore_targets``)."""
   in_checkpoints, _ = saved_steps(run_dir)
   if step not in in_checkpoints:
     targets, step = priors.restore_targets(run_dir, config, step)

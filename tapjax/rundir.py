@@ -7,7 +7,7 @@
       summary.json         steps, seeds, wall time, final evaluation mean (prior, sweep point)
       learning_curve.png
       checkpoints/STEP/    the full train state of every member (``tapjax.checkpoint``)
-      potentials/STEP/     the target networks, a prior for later runs (``tapjax.priors``)
+      potentials/STEP/     the target networks, a prior for later runs (``tapjax.shaping.priors``)
       tensorboard/         event files (``tapjax.board``)
       NAME=V,.../          a sweep's grid points, each a run directory of its own, without
                            checkpoints (the sweep's, of all members, are at its top)

@@ -25,7 +25,7 @@ from tapjax import rundir, shaping, sweep
 from tapjax.config import TrainConfig, read_config, resolve
 from tapjax.errors import Interrupted, TapjaxError, check_out_dir
 from tapjax.plan import make_plan
-from tapjax.priors import save_potential
+from tapjax.shaping.priors import save_potential
 from tapjax.trainer import (
   CompiledTrainer,
   Trainer,

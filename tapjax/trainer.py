@@ -79,7 +79,7 @@ def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
   """Pure per-seed training functions for a resolved ``config`` (``tapjax.config.resolve``;
   static: shapes, K, algo, shaping).
 
-  ``prior`` (a ``tapjax.priors.Prior``, for methods that need one) supplies the frozen
+  ``prior`` (a ``tapjax.shaping.priors.Prior``, for methods that need one) supplies the frozen
   potential's function; its params enter through ``init(seed, prior_params)``, one slice per
   seed.
   """

@@ -7,8 +7,9 @@ import jax
 import numpy as np
 import pytest
 
-from tapjax import cli, playback, priors
+from tapjax import cli, playback
 from tapjax.errors import TapjaxError
+from tapjax.shaping import priors
 from tapjax.train import run
 
 from .conftest import tiny

@@ -11,8 +11,8 @@ from tapjax.agents import TargetParams
 from tapjax.agents.d4pg import make_d4pg
 from tapjax.agents.td3 import make_td3
 from tapjax.errors import TapjaxError
-from tapjax.heuristics import discounted_returns, label_steps, make_fit
 from tapjax.networks import make_networks
+from tapjax.shaping.heuristics import discounted_returns, label_steps, make_fit
 from tapjax.shaping.hurl import heuristic_terms, hurl_lambda, schedule
 from tapjax.validation import validate
 

@@ -120,7 +120,7 @@ def test_hurl_mc_refuses_sweeping_what_its_fit_uses():
 
 
 def test_a_sweep_is_not_a_prior(tmp_path):
-  from tapjax.priors import prior_config
+  from tapjax.shaping.priors import prior_config
 
   (tmp_path / "config.json").write_text(tiny(sweep=("tau=0.1,0.2",)).to_json())
   with pytest.raises(TapjaxError, match=r"is a --sweep run; pass one of its grid points, e\.g\."):

@@ -17,12 +17,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from tapjax import priors
 from tapjax.config import TrainConfig
 from tapjax.envs import make_env
-from tapjax.heuristics import label_steps, make_rollout
-from tapjax.priors import load_targets, prior_agent, snapshot_steps
-from tapjax.shaping import load_prior
+from tapjax.shaping import load_prior, priors
+from tapjax.shaping.heuristics import label_steps, make_rollout
+from tapjax.shaping.priors import load_targets, prior_agent, snapshot_steps
 
 prior_dir = sys.argv[1] if len(sys.argv) > 1 else "experiments/cartpole_balance_td3/runs/base"
 task = sys.argv[2] if len(sys.argv) > 2 else "cartpole_balance"

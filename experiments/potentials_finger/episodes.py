@@ -4,14 +4,13 @@ visited states that notebooks/potentials.ipynb (sections 5 and 6) evaluates the 
     PYTHONPATH=. .venv/bin/python experiments/potentials_finger/episodes.py
 
 Each run (``runs/base``, ``runs/tap-same``) plays its ``--eval-episodes`` deterministic episodes
-from its own evaluation states (``tapjax.evaluate.eval_keys``: key seed+100) with the target
-actor of its saved potential (``tapjax.priors.load_targets``), by ``tapjax.playback.rollout``
-(the episode ``tapjax eval`` plays). Stored per run NAME: ``NAME/obs`` [episodes, T, 9] (the
-observation before each step), ``NAME/r`` [episodes, T] (the scored reward) and ``NAME/alive``
-[episodes, T], and ``NAME/step`` (the potential's step). The notebook loads this file instead of
-rolling out itself: compiling finger_spin's MJX step takes minutes on a 2-core CPU, and the test
-suite re-executes the notebook.
-"""
+from its own evaluation states (``tapjax.evaluate.eval_keys``: key seed+100) with the target actor
+of its saved potential (``tapjax.shaping.priors.load_targets``), by ``tapjax.playback.rollout`` (the
+episode ``tapjax eval`` plays). Stored per run NAME: ``NAME/obs`` [episodes, T, 9] (the observation
+before each step), ``NAME/r`` [episodes, T] (the scored reward) and ``NAME/alive`` [episodes, T],
+and ``NAME/step`` (the potential's step). The notebook loads this file instead of rolling out
+itself: compiling finger_spin's MJX step takes minutes on a 2-core CPU, and the test suite
+re-executes the notebook."""
 
 from __future__ import annotations
 
@@ -25,7 +24,7 @@ import numpy as np
 from tapjax.envs import make_env
 from tapjax.evaluate import eval_keys
 from tapjax.playback import rollout
-from tapjax.priors import load_targets, prior_agent
+from tapjax.shaping.priors import load_targets, prior_agent
 
 HERE = Path(__file__).resolve().parent
 RUNS = ("base", "tap-same")

@@ -31,9 +31,10 @@ import jax
 import numpy as np
 from scipy.stats import mannwhitneyu
 
-from tapjax import playback, priors
+from tapjax import playback
 from tapjax.envs import load_task, task_spec
 from tapjax.presets import environment
+from tapjax.shaping import priors
 
 ROOT = Path(__file__).parents[2]
 jax.config.update("jax_compilation_cache_dir", str(ROOT / ".jax_cache"))

@@ -4,9 +4,8 @@ Adding a method is one module (a ``make`` returning a ``Method``, and its checks
 in ``METHODS``.
 """
 
-from tapjax import priors
 from tapjax.errors import TapjaxError
-from tapjax.shaping import dpbrs, hurl, pbrs
+from tapjax.shaping import dpbrs, hurl, pbrs, priors
 from tapjax.shaping.base import Column, Entry, Method, Shaped, Shaper, ShapingInput, bind
 
 METHODS: dict[str, Entry] = {

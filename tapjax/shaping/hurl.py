@@ -4,7 +4,7 @@ Not PBRS: the critic learns the reshaped problem with reward ``r + (1 - lam) * g
 and discount ``lam * gamma * d``, lam annealed from ``--hurl-lambda0`` to 1 over training
 (``hurl_lambda``), where HuRL is the base algorithm exactly. The heuristic h is frozen: a value
 net fit to Monte-Carlo returns of the prior run's saved snapshots rolled out on the target task
-(``--hurl-heuristic mc``, HuRL-MC as the paper; ``tapjax.heuristics``) or the prior's own
+(``--hurl-heuristic mc``, HuRL-MC as the paper; ``tapjax.shaping.heuristics``) or the prior's own
 V_prior (``critic``).
 """
 
@@ -18,11 +18,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tapjax import priors
 from tapjax.envs import make_env
 from tapjax.errors import TapjaxError
-from tapjax.heuristics import fit_mc_heuristic
+from tapjax.shaping import priors
 from tapjax.shaping.base import Entry, Method, Shaped, ShapingInput
+from tapjax.shaping.heuristics import fit_mc_heuristic
 
 _ARTANH_099 = math.atanh(0.99)
 HEURISTICS = ("mc", "critic")

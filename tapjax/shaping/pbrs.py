@@ -9,7 +9,7 @@ each update:
   the agent's own target pass (``value_at``), which the agent fuses with its bootstrap pass.
 * ``tap-same`` / ``tap-cross`` -- the frozen target networks of another run on the same task /
   on another task with equal observation and action sizes (Sec. 5): phi is that run's own value
-  function V_prior(s), its params the frozen pytree in the train state (``tapjax.priors``).
+  function V_prior(s), its params the frozen pytree in the train state (``tapjax.shaping.priors``).
 
 ``eta`` is ``--shaping-scale`` (default 1, the paper's TAP; 0 is Base). TAP-Self with a free eta
 is BSRS (Adamczyk et al., AAAI 2025, "Bootstrapped Reward Shaping"), which shapes with the
