@@ -88,6 +88,11 @@ def make_trainer(config: TrainConfig, prior: Any = None) -> Trainer:
   networks = make_agent_networks(config, env.obs_dim, env.action_dim)
   method = shaping.make_method(config, prior)
   agent = make_agent(config, networks)
+  if config.chunk_steps % agent.period:  # the agent's validate says it for the CLI's flags
+    raise ValueError(
+      f"chunk_steps {config.chunk_steps} is not a multiple of the agent's update period "
+      f"{agent.period} (its schedule must restart with every chunk)"
+    )
   evaluate = make_evaluate(env, agent.act, config.eval_episodes)
   k = config.chunk_steps
   columns = tuple(c.name for c in method.columns)

@@ -14,7 +14,9 @@ from flax import struct
 
 @struct.dataclass
 class TargetParams:
-  """The slowly-moving target networks; TAP's potential params (paper Eq. 5)."""
+  """The params of an agent's target value V', TAP's potential params (paper Eq. 5): the
+  slowly-moving target networks (SAC, which keeps no target actor: its current policy and
+  temperature as ``actor``)."""
 
   actor: Any
   critic: Any
