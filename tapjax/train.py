@@ -222,11 +222,11 @@ class Logger:
 class _Record:
   """A run's rows per group (evals.csv, metrics.csv), its wall clock, and its loggers."""
 
-  def __init__(self, groups: list[_Group], seeds: np.ndarray, loggers: list[Any]):
+  def __init__(self, groups: list[_Group], seeds: np.ndarray, loggers: list[Any], t_start: float):
     self.groups, self.seeds, self.loggers = groups, seeds, loggers
     self.evals: list[list[dict[str, Any]]] = [[] for _ in groups]
     self.metrics: list[list[dict[str, Any]]] = [[] for _ in groups]
-    self.t_start, self.wall_offset = time.perf_counter(), 0.0
+    self.t_start, self.wall_offset = t_start, 0.0  # wall_time counts the compile
     self.names = [  # how errors name a member: '3', or '3 of critic_lr=0.001' in a sweep
       f"{seeds[m]}" + (f" of {g.point.name}" if g.point.name else "")
       for g in groups
@@ -234,6 +234,8 @@ class _Record:
     ]
 
   def wall(self) -> float:
+    """Seconds since this process started on the run (its compile included), plus a resumed
+    run's wall time before it."""
     return self.wall_offset + time.perf_counter() - self.t_start
 
   def read(self, step: int) -> None:
@@ -468,6 +470,7 @@ def run(
     print(f"tapjax: writing to {out}", file=sys.stderr, flush=True)
   groups = _groups(config, out)
   saved = checkpoint.steps(out / rundir.CHECKPOINTS) if resume else []
+  t_start = time.perf_counter()
   compiled = _compile(plan, not saved or saved[-1] < config.start_steps or without_buffers)
   states = compiled.init(plan.seeds, plan.prior_params)
   step, refill_until = 0, 0  # refill: random actions up to there, after a buffer-less resume
@@ -478,7 +481,7 @@ def run(
     from tapjax.board import Board
 
     board = Board([(g.out, g.members) for g in groups], step if resume else None)
-  record = _Record(groups, plan.seeds, [*loggers, *([board] if board else [])])
+  record = _Record(groups, plan.seeds, [*loggers, *([board] if board else [])], t_start)
   if resume:
     record.read(step)
 
