@@ -354,7 +354,7 @@ def _check_chunk(out, record: _Record, step: int, finite: np.ndarray, states) ->
     )
 
 
-def _compile(plan, collect: bool) -> CompiledTrainer:
+def _compile(plan, mesh, collect: bool) -> CompiledTrainer:
   config, t_start = plan.config, time.perf_counter()
   print(
     f"tapjax: compiling {config.algo} {config.shaping} on {config.task} for {plan.members} "
@@ -362,7 +362,7 @@ def _compile(plan, collect: bool) -> CompiledTrainer:
     file=sys.stderr,
     flush=True,
   )
-  compiled = compile_trainer(plan.trainer, plan.mesh())
+  compiled = compile_trainer(plan.trainer, mesh)
   compiled = precompile(compiled, plan.seeds, plan.prior_params, collect, plan.hp)
   print(f"tapjax: compiled in {time.perf_counter() - t_start:.1f} s", file=sys.stderr, flush=True)
   return compiled
@@ -465,13 +465,14 @@ def run(
   if not resume:
     _check_out(config)
   plan = make_plan(config)
+  mesh = plan.mesh()  # a --devices this machine lacks is refused here, before any output
   out = Path(config.out) if resume else _prepare_out(config)  # after every check of the input
   if out is not None and not resume:
     print(f"tapjax: writing to {out}", file=sys.stderr, flush=True)
   groups = _groups(config, out)
   saved = checkpoint.steps(out / rundir.CHECKPOINTS) if resume else []
   t_start = time.perf_counter()
-  compiled = _compile(plan, not saved or saved[-1] < config.start_steps or without_buffers)
+  compiled = _compile(plan, mesh, not saved or saved[-1] < config.start_steps or without_buffers)
   states = compiled.init(plan.seeds, plan.prior_params)
   step, refill_until = 0, 0  # refill: random actions up to there, after a buffer-less resume
   if resume:
