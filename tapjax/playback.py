@@ -15,7 +15,6 @@ are checked before anything is restored or rolled out. Python-side driver, not j
 from __future__ import annotations
 
 import argparse
-import csv
 import functools
 import os
 import warnings
@@ -251,12 +250,9 @@ def write_video(task: str, trajectory: list, video: Video) -> tuple[int, float]:
 
 def logged_return(run_dir: Path, step: int, seed: int) -> float | None:
   """The evals.csv return of ``seed`` at ``step`` (None if not logged)."""
-  path = run_dir / rundir.EVALS
-  if not path.exists():
-    return None
-  with path.open() as f:
-    rows = [r for r in csv.DictReader(f) if int(r["step"]) == step and int(r["seed"]) == seed]
-  return float(rows[0]["return"]) if rows else None
+  rows = rundir.read_csv(run_dir / rundir.EVALS)  # [] if the run logged none
+  rows = [r for r in rows if r["step"] == step and r["seed"] == seed]
+  return rows[0]["return"] if rows else None
 
 
 def parser() -> argparse.ArgumentParser:
