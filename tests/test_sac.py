@@ -1,6 +1,6 @@
 """SAC (tapjax.agents.sac): its policy, its target and TAP's shaped reward against hand
-computations, its temperature's direction, a learning check on a fixed batch, and a tiny run
-through the trainer."""
+computations, its temperature's direction, a learning check on a fixed batch, a tiny run
+through the trainer, a seed in a batch against it alone, and TAP-Same from a saved SAC run."""
 
 import jax
 import jax.numpy as jnp
@@ -155,3 +155,49 @@ def test_tiny_sac_tap_self_run_through_the_trainer():
   assert states.agent.updates.tolist() == [2 * config.chunk_steps] * 2
   returns = jax.device_get(compiled.evaluate(states))["return"]
   assert returns.shape == (2, config.eval_episodes) and np.isfinite(returns).all()
+
+
+@pytest.mark.slow
+def test_seed_inside_a_sac_batch_matches_it_trained_alone():
+  """Seed 1 of a 2-seed SAC TAP-Self run equals seed 1 trained alone (1 collect + 2 train
+  chunks), to 1e-5 over every leaf of the train state, as test_trainer checks for TD3."""
+  from tapjax.trainer import advance, compile_trainer, make_trainer
+
+  from .helpers import max_abs_diff, member
+
+  config = tiny(algo="sac", shaping="tap-self", hidden=(16, 16))
+  compiled = compile_trainer(make_trainer(config))
+  finals = []
+  for seeds in ([0, 1], [1]):
+    states = compiled.init(np.asarray(seeds, np.int32))
+    for k in range(3):
+      states, _ = advance(compiled, config, states, k * config.chunk_steps)
+    finals.append(states)
+  batched, alone = member(finals[0], 1), member(finals[1], 0)
+  np.testing.assert_array_equal(batched.key, alone.key)
+  assert max_abs_diff(batched, alone) <= 1e-5
+  assert max_abs_diff(member(finals[0], 0).agent.actor_params, batched.agent.actor_params) > 1e-3
+
+
+@pytest.mark.slow
+def test_tap_same_shapes_with_a_saved_sac_run(tmp_path):
+  """TAP-Same from a saved SAC run: the prior loads SAC's target policy and temperature (the
+  temperature as trained, not its initial value) and its soft value shapes every update."""
+  from tapjax.shaping import load_prior
+  from tapjax.train import run
+  from tapjax.trainer import advance, compile_trainer, make_trainer
+
+  prior_dir = tmp_path / "sac-base"
+  run(tiny(algo="sac", shaping="base", hidden=(16, 16), seeds=2, out=str(prior_dir)))
+  config = tiny(algo="sac", shaping="tap-same", hidden=(16, 16), seeds=2, prior=str(prior_dir))
+  validate(config)
+  prior = load_prior(config)
+  log_alpha = np.asarray(prior.params.actor["log_alpha"])
+  assert log_alpha.shape == (2,) and np.all(np.abs(log_alpha - np.log(sac.INIT_ALPHA)) > 1e-4)
+  compiled = compile_trainer(make_trainer(config, prior))
+  states = compiled.init(np.asarray([0, 1], np.int32), prior.params)
+  for k in range(3):
+    states, m = advance(compiled, config, states, k * config.chunk_steps)
+    if k:
+      shaping_mean = np.asarray(m["shaping_mean"])
+      assert np.isfinite(shaping_mean).all() and np.all(np.abs(shaping_mean) > 1e-4)
