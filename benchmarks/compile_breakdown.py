@@ -2,21 +2,23 @@
 
     PYTHONPATH=. .venv/bin/python benchmarks/compile_breakdown.py [--task humanoid_walk]
         [--algo td3] [--shaping tap-self] [--seeds 10] [--chunk-steps 200] [--repeats 1]
-        [--variant NAME=XLA_FLAGS ...] [--out DIR]
+        [--variant NAME=XLA_FLAGS ...] [--tree NAME=CHECKOUT ...] [--out DIR]
 
-A run compiles four programs ahead of time (``tapjax.trainer.precompile``): ``init``,
-``collect_chunk`` (random start-up actions), ``train_chunk`` and ``evaluate``. For each, a
-child process times JAX's three stages (``jit(f).trace``: Python tracing to a jaxpr;
+A run compiles its programs ahead of time (``tapjax.trainer.precompile``): ``init``, ``chunk``
+(K steps, with updates or, collecting, the random start-up steps without) and ``evaluate`` (four
+in checkouts from before ``collect_chunk`` and ``train_chunk`` became the one ``chunk``). For
+each, a child process times JAX's three stages (``jit(f).trace``: Python tracing to a jaxpr;
 ``.lower()``: jaxpr to StableHLO; ``.compile()``: XLA) and records the XLA compile with
 ``jax.profiler`` (C++ spans only, no Python tracer): XLA:CPU's HLO pass pipelines (through and
 after layout assignment, with their largest passes), kernel emission (``ThunkEmitter``, where
 the fusion emitters run) and LLVM code generation (``Codegen``). Each variant (default: the
-trainer's own flags) runs twice in a row with one fresh persistent compilation cache: first
-cold (every program a cache miss), then warm (a second process reading the same cache), and
-the cache's hits and misses are counted (``jax.monitoring``). With several variants the
-cold/warm pairs are interleaved (A B A B for ``--repeats 2``) so the machine's drift falls on
-both. Writes ``compile_breakdown.json`` and ``compile_breakdown.md`` to --out (default
-benchmarks/).
+trainer's own flags) runs twice in a row with one fresh persistent compilation cache: first cold
+(every program a cache miss), then warm (a second process reading the same cache), and the
+cache's hits and misses are counted (``jax.monitoring``). With several variants the cold/warm
+pairs are interleaved (A B A B for ``--repeats 2``) so the machine's drift falls on both.
+``--tree NAME=CHECKOUT`` is a variant that runs another checkout's tapjax (first on PYTHONPATH,
+this venv's packages): before/after a change. Writes ``compile_breakdown.json`` and
+``compile_breakdown.md`` to --out (default benchmarks/).
 
 Written for issue 36's question "where do the 90-140 s per humanoid config go"; the profiler is
 the only tool that splits ``.compile()`` (``jax.log_compiles`` reports the three stages only).
@@ -29,13 +31,12 @@ import collections
 import gzip
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
-
-PROGRAMS = ("init", "collect_chunk", "train_chunk", "evaluate")
 
 # Phases of XLA:CPU's compile, as its profiler spans name them (jaxlib 0.10).
 PHASES = {
@@ -47,8 +48,9 @@ PHASES = {
 
 
 def _child(args: argparse.Namespace) -> dict:
-  """One process: compiles the four programs in order, timing and profiling each."""
+  """One process: compiles the programs in order, timing and profiling each."""
   import jax
+  import numpy as np
   from jax import monitoring
 
   from tapjax.config import TrainConfig, resolve
@@ -76,16 +78,16 @@ def _child(args: argparse.Namespace) -> dict:
   plan = make_plan(config, prior=None)
   compiled = compile_trainer(plan.trainer)
   abstract = jax.eval_shape(compiled.init, plan.seeds, plan.prior_params)
-  inputs = {
-    "init": (plan.seeds, plan.prior_params),
-    "collect_chunk": (abstract,),
-    "train_chunk": (abstract, plan.hp),
-    "evaluate": (abstract,),
-  }
+  inputs = {"init": (plan.seeds, plan.prior_params)}
+  if hasattr(compiled, "chunk"):
+    inputs["chunk"] = (abstract, plan.hp, np.bool_(False))
+  else:  # a checkout from before the one chunk program
+    inputs.update(collect_chunk=(abstract,), train_chunk=(abstract, plan.hp))
+  inputs["evaluate"] = (abstract,)
   options = jax.profiler.ProfileOptions()
   options.python_tracer_level = 0
   rows = []
-  for name in PROGRAMS:
+  for name in inputs:
     fn = getattr(compiled, name)
     before = dict(events)
     t0 = time.perf_counter()
@@ -130,12 +132,10 @@ def _phases(trace_dir: str) -> dict:
   phases = collections.Counter()
   passes = collections.Counter()
   xla_total = 0.0
-  other_threads = 0.0  # top-level spans on threads that run no Compile (parallel codegen)
+  workers = 0.0  # busy time of the codegen worker threads (``TaskDispatcher::dispatch``)
   for es in threads.values():
     es.sort(key=lambda e: (e["ts"], -e["dur"]))
     stack: list[dict] = []
-    top = 0.0
-    compile_thread = False
     for e in es:
       while stack and stack[-1]["ts"] + stack[-1]["dur"] <= e["ts"]:
         stack.pop()
@@ -143,11 +143,10 @@ def _phases(trace_dir: str) -> dict:
       name = e["name"].split(" (")[0]
       stack.append(e)
       seconds = e["dur"] / 1e6
-      if not names:
-        top += seconds
+      if name == "TaskDispatcher::dispatch" and not names:
+        workers += seconds
       if name == "PjRtCpuClient::Compile" and not names:
         xla_total += seconds
-        compile_thread = True
       if name in PHASES and "PjRtCpuClient::Compile" in names:
         phases[PHASES[name]] += seconds
       if names and names[-1] in (
@@ -155,11 +154,9 @@ def _phases(trace_dir: str) -> dict:
         "HLO passes after layout assignment",
       ):
         passes[name] += seconds
-    if not compile_thread:
-      other_threads += top
   out = dict(xla_s=xla_total, **{v: phases[v] for v in PHASES.values()})
   out["xla_other_s"] = xla_total - sum(phases.values())
-  out["other_threads_s"] = other_threads
+  out["codegen_workers_s"] = workers
   out["top_passes"] = [[n, round(s, 2)] for n, s in passes.most_common(6)]
   return out
 
@@ -173,40 +170,54 @@ def main() -> None:
   p.add_argument("--chunk-steps", type=int, default=200)
   p.add_argument("--repeats", type=int, default=1)
   p.add_argument("--variant", action="append", default=[], metavar="NAME=XLA_FLAGS")
+  p.add_argument("--tree", action="append", default=[], metavar="NAME=CHECKOUT")
   p.add_argument("--out", type=Path, default=Path("benchmarks"))
+  p.add_argument("--render", type=Path, metavar="JSON", help="rewrite the .md of a saved .json")
   p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
   p.add_argument("--cache", help=argparse.SUPPRESS)
   args = p.parse_args()
   if args.child:
     print("RESULT " + json.dumps(_child(args)), flush=True)
     return
-  variants = [("default", "")] + [tuple(v.split("=", 1)) for v in args.variant]
-  for v in variants:
-    if len(v) != 2 or not v[0]:
-      raise SystemExit(f"compile_breakdown: --variant wants NAME=XLA_FLAGS, got {v[0]!r}")
+  if args.render:
+    saved = json.loads(args.render.read_text())
+    args.render.with_suffix(".md").write_text(_markdown(saved["meta"], saved["runs"]))
+    return
+  here = str(Path(__file__).resolve().parents[1])
+  variants = [("default", "", here)]
+  for option, given in (("--variant", args.variant), ("--tree", args.tree)):
+    for v in given:
+      name, sep, value = v.partition("=")
+      if not sep or not name:
+        raise SystemExit(f"compile_breakdown: {option} wants NAME=VALUE, got {v!r}")
+      if option == "--tree" and not (Path(value) / "tapjax/__init__.py").exists():
+        raise SystemExit(f"compile_breakdown: --tree {v}: no tapjax/ there")
+      variants.append((name, value, here) if option == "--variant" else (name, "", value))
   runs = []
   t_start = time.perf_counter()
   for rep in range(args.repeats):
-    for name, flags in variants:
+    for name, flags, tree in variants:
       cache = tempfile.mkdtemp(prefix="tapjax-compile-cache-")
       for phase in ("cold", "warm"):
-        env = dict(os.environ, PYTHONPATH=".")
+        env = dict(os.environ, PYTHONPATH=tree)
         if flags:
           env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + flags).strip()
-        cmd = [sys.executable, __file__, "--child", "--cache", cache]
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "--cache", cache]
         cmd += ["--task", args.task, "--algo", args.algo, "--shaping", args.shaping]
         cmd += ["--seeds", str(args.seeds), "--chunk-steps", str(args.chunk_steps)]
         t = time.perf_counter()
-        proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        proc = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
         wall = time.perf_counter() - t
         lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
         if proc.returncode or not lines:
           raise SystemExit(f"compile_breakdown: child failed:\n{proc.stderr[-3000:]}")
         result = json.loads(lines[-1][len("RESULT ") :])
-        runs.append(dict(variant=name, flags=flags, repeat=rep, phase=phase, wall_s=wall, **result))
+        runs.append(
+          dict(variant=name, flags=flags, tree=tree, repeat=rep, phase=phase, wall_s=wall, **result)
+        )
         total = sum(r["trace_s"] + r["lower_s"] + r["compile_s"] for r in result["rows"])
         print(
-          f"{name} {phase} rep {rep}: {total:.1f} s in the four programs (process {wall:.1f} s)",
+          f"{name} {phase} rep {rep}: {total:.1f} s in all programs (process {wall:.1f} s)",
           flush=True,
         )
   meta = dict(
@@ -235,6 +246,11 @@ def _cpu() -> str:
   return "unknown"
 
 
+def _total(run: dict, key: str | None = None) -> float:
+  keys = ("trace_s", "lower_s", "compile_s") if key is None else (key,)
+  return sum(r[k] for r in run["rows"] for k in keys)
+
+
 def _markdown(meta: dict, runs: list[dict]) -> str:
   c = meta["config"]
   out = [
@@ -242,14 +258,37 @@ def _markdown(meta: dict, runs: list[dict]) -> str:
     f"chunk {c['chunk_steps']}",
     "",
     f"Command: `{meta['command']}`; {meta['date']}; {meta['cpu']}; whole run "
-    f"{meta['wall_s']:.0f} s. Seconds per program; `xla` is `.compile()` as the profiler's "
-    "`PjRtCpuClient::Compile` span measures it (0 on a cache hit), split into HLO passes "
-    "through / after layout assignment, kernel emission (`ThunkEmitter`, the fusion emitters) "
-    "and LLVM code generation; `other` is the rest of that span. One process per row.",
+    f"{meta['wall_s']:.0f} s. One process per variant and cache state; seconds. The machine "
+    "drifts 25-40% within an hour: compare variants only within one run, by their repeats.",
+    "",
+    "| variant | cache | repeats | all programs: trace + lower + compile | trace | lower | "
+    "compile (XLA) |",
+    "|---|---|---:|---|---:|---:|---:|",
+  ]
+  for name in dict.fromkeys(r["variant"] for r in runs):
+    for phase in ("cold", "warm"):
+      mine = [r for r in runs if r["variant"] == name and r["phase"] == phase]
+      tot = sorted(_total(r) for r in mine)
+      med = statistics.median(tot)
+      spread = f" ({tot[0]:.1f}-{tot[-1]:.1f})" if len(tot) > 1 else ""
+      parts = [
+        f"{sum(_total(r, k) for r in mine) / len(mine):.1f}"
+        for k in ("trace_s", "lower_s", "compile_s")
+      ]
+      out.append(
+        f"| {name} | {phase} | {len(mine)} | {med:.1f}{spread} | " + " | ".join(parts) + " |"
+      )
+  out += [
+    "",
+    "Per program. `xla` is `.compile()` as the profiler's `PjRtCpuClient::Compile` span "
+    "measures it (0 on a cache hit), split into HLO passes through / after layout "
+    "assignment, kernel emission (`ThunkEmitter`), LLVM code generation (`Codegen`: its wall "
+    "time; `workers` is the CPU time of its parallel worker threads, where the fusion "
+    "emitters' `FusionCompiler` runs) and `other`, the rest of the span.",
     "",
     "| variant | cache | program | trace | lower | compile | xla | HLO before layout | HLO after "
-    "layout | kernels | LLVM | other | StableHLO lines | hits/misses |",
-    "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    "layout | kernels | LLVM | workers | other | StableHLO lines | hits/misses |",
+    "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
   ]
   for run in runs:
     for r in run["rows"]:
@@ -257,17 +296,10 @@ def _markdown(meta: dict, runs: list[dict]) -> str:
         f"| {run['variant']} r{run['repeat']} | {run['phase']} | {r['program']} | "
         f"{r['trace_s']:.1f} | {r['lower_s']:.1f} | {r['compile_s']:.1f} | {r['xla_s']:.1f} | "
         f"{r['hlo_before_layout']:.1f} | {r['hlo_after_layout']:.1f} | "
-        f"{r['kernel_emission']:.1f} | {r['llvm_codegen']:.1f} | {r['xla_other_s']:.1f} | "
+        f"{r['kernel_emission']:.1f} | {r['llvm_codegen']:.1f} | "
+        f"{r['codegen_workers_s']:.1f} | {r['xla_other_s']:.1f} | "
         f"{r['stablehlo_lines']} | {r['cache_hits']}/{r['cache_misses']} |"
       )
-    tot = sum(r["trace_s"] + r["lower_s"] + r["compile_s"] for r in run["rows"])
-    out.append(
-      f"| {run['variant']} r{run['repeat']} | {run['phase']} | **all four** | "
-      f"{sum(r['trace_s'] for r in run['rows']):.1f} | "
-      f"{sum(r['lower_s'] for r in run['rows']):.1f} | "
-      f"{sum(r['compile_s'] for r in run['rows']):.1f} | "
-      f"{sum(r['xla_s'] for r in run['rows']):.1f} | | | | | | | total {tot:.1f} |"
-    )
   out += ["", "Largest HLO passes (seconds), cold runs:", ""]
   for run in runs:
     if run["phase"] == "cold":

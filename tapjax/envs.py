@@ -189,4 +189,14 @@ def make_env(task: str, episode_length: int = 1000) -> Env:
     )
     return new_state, transition, info
 
-  return Env(reset, step, spec.obs_dim, spec.action_dim, episode_length)
+  # Jitted with inline=True: each is traced once per abstract signature and its jaxpr cached,
+  # so a run's init, chunks and evaluation (each inside its own jit) reuse one trace of the
+  # physics instead of tracing MJX's Python again; inlined into the caller's jaxpr, the
+  # compiled programs stay the same (bit for bit: experiments/agent_interface_bit_identity).
+  return Env(
+    jax.jit(reset, inline=True),
+    jax.jit(step, inline=True),
+    spec.obs_dim,
+    spec.action_dim,
+    episode_length,
+  )

@@ -1,6 +1,6 @@
 """The agent-interface redesign (issue 34) changes no number: tiny runs of every method, a
 sweep and n-step returns, trained by the code of before (commit 6433252) and of after, compared
-leaf by leaf.
+leaf by leaf (used again for later changes that must change no number: README.md).
 
     git archive 6433252 | tar -x -C /tmp/old    # the code of before (mkdir /tmp/old first)
     python -m venv /tmp/oldvenv                 # sees it, not the editable install of main:
@@ -41,6 +41,8 @@ CASES = [
   ("d4pg", "tap-self", {"n_step": 3, "sweep": ("tau=0.005,0.01",)}),
   ("d4pg", "tap-same", {"prior": str(PRIOR_DIR)}),
   ("d4pg", "dpbrs", {}),
+  ("sac", "base", {}),  # SAC exists from 59be38c on: not in the 6433252 comparison
+  ("sac", "tap-self", {}),
 ]
 
 
@@ -61,7 +63,12 @@ def train(out: str) -> None:
   if not (PRIOR_DIR / "summary.json").exists():
     run(dataclasses.replace(tiny, shaping="base", out=str(PRIOR_DIR), potential_every=40))
   arrays = {}
+  from tapjax.agents import AGENTS
+
   for algo, shaping, extra in CASES:
+    if algo not in AGENTS:
+      print(algo, "is not in this code: skipped", flush=True)
+      continue
     config = resolve(dataclasses.replace(tiny, algo=algo, shaping=shaping, **extra))
     prior = load_prior(config) if config.prior else None
     params = None if prior is None else sweep.per_member(prior.params, config)
@@ -80,7 +87,7 @@ def train(out: str) -> None:
 
 def compare(before: str, after: str) -> None:
   a, b = np.load(before), np.load(after)
-  assert set(a.files) == set(b.files), sorted(set(a.files) ^ set(b.files))[:5]
+  common = set(a.files) & set(b.files)
   print("| case | leaves and metrics | identical |\n|---|---:|---|")
 
   def case_of(key: str) -> str:  # "CASE PATH": a path has no space, a sweep's case may
@@ -88,6 +95,9 @@ def compare(before: str, after: str) -> None:
 
   for case in dict.fromkeys(map(case_of, a.files)):
     keys = [k for k in a.files if case_of(k) == case]
+    if any(k not in common for k in keys):  # or the case is missing from ``after``
+      print(f"| {case} | {len(keys)} | NO: leaves differ in name |")
+      continue
     same = all(
       a[k].dtype == b[k].dtype and np.array_equal(a[k], b[k], equal_nan=True) for k in keys
     )
