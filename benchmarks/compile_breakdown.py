@@ -4,21 +4,21 @@
         [--algo td3] [--shaping tap-self] [--seeds 10] [--chunk-steps 200] [--repeats 1]
         [--variant NAME=XLA_FLAGS ...] [--tree NAME=CHECKOUT ...] [--out DIR]
 
-A run compiles its programs ahead of time (``tapjax.trainer.precompile``): ``init``, ``chunk``
-(K steps, with updates or, collecting, the random start-up steps without) and ``evaluate`` (four
-in checkouts from before ``collect_chunk`` and ``train_chunk`` became the one ``chunk``). For
-each, a child process times JAX's three stages (``jit(f).trace``: Python tracing to a jaxpr;
-``.lower()``: jaxpr to StableHLO; ``.compile()``: XLA) and records the XLA compile with
-``jax.profiler`` (C++ spans only, no Python tracer): XLA:CPU's HLO pass pipelines (through and
-after layout assignment, with their largest passes), kernel emission (``ThunkEmitter``, where
-the fusion emitters run) and LLVM code generation (``Codegen``). Each variant (default: the
-trainer's own flags) runs twice in a row with one fresh persistent compilation cache: first cold
-(every program a cache miss), then warm (a second process reading the same cache), and the
-cache's hits and misses are counted (``jax.monitoring``). With several variants the cold/warm
-pairs are interleaved (A B A B for ``--repeats 2``) so the machine's drift falls on both.
-``--tree NAME=CHECKOUT`` is a variant that runs another checkout's tapjax (first on PYTHONPATH,
-this venv's packages): before/after a change. Writes ``compile_breakdown.json`` and
-``compile_breakdown.md`` to --out (default benchmarks/).
+A run compiles four programs ahead of time (``tapjax.trainer.precompile``): ``init``,
+``collect_chunk`` (the random start-up steps), ``train_chunk`` and ``evaluate``; init is traced
+by the ``jax.eval_shape`` that comes first, which counts as its trace. For each, a child process
+times JAX's three stages (``jit(f).trace``: Python tracing to a jaxpr; ``.lower()``: jaxpr to
+StableHLO; ``.compile()``: XLA) and records the XLA compile with ``jax.profiler`` (C++ spans
+only, no Python tracer): XLA:CPU's HLO pass pipelines (through and after layout assignment, with
+their largest passes), kernel emission (``ThunkEmitter``, where the fusion emitters run) and
+LLVM code generation (``Codegen``). Each variant (default: the trainer's own flags) runs twice
+in a row with one fresh persistent compilation cache: first cold (every program a cache miss),
+then warm (a second process reading the same cache), and the cache's hits and misses are counted
+(``jax.monitoring``). With several variants the cold/warm pairs are interleaved (A B A B for
+``--repeats 2``) so the machine's drift falls on both. ``--tree NAME=CHECKOUT`` is a variant
+that runs another checkout's tapjax (first on PYTHONPATH, this venv's packages): before/after a
+change. Writes ``compile_breakdown.json`` and ``compile_breakdown.md`` to --out (default
+benchmarks/).
 
 Written for issue 36's question "where do the 90-140 s per humanoid config go"; the profiler is
 the only tool that splits ``.compile()`` (``jax.log_compiles`` reports the three stages only).
@@ -31,6 +31,7 @@ import collections
 import gzip
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -50,7 +51,6 @@ PHASES = {
 def _child(args: argparse.Namespace) -> dict:
   """One process: compiles the programs in order, timing and profiling each."""
   import jax
-  import numpy as np
   from jax import monitoring
 
   from tapjax.config import TrainConfig, resolve
@@ -77,13 +77,15 @@ def _child(args: argparse.Namespace) -> dict:
   )
   plan = make_plan(config, prior=None)
   compiled = compile_trainer(plan.trainer)
+  t = time.perf_counter()  # traces init, as precompile does first (init's trace below is 0)
   abstract = jax.eval_shape(compiled.init, plan.seeds, plan.prior_params)
-  inputs = {"init": (plan.seeds, plan.prior_params)}
-  if hasattr(compiled, "chunk"):
-    inputs["chunk"] = (abstract, plan.hp, np.bool_(False))
-  else:  # a checkout from before the one chunk program
-    inputs.update(collect_chunk=(abstract,), train_chunk=(abstract, plan.hp))
-  inputs["evaluate"] = (abstract,)
+  t_shape = time.perf_counter() - t
+  inputs = {
+    "init": (plan.seeds, plan.prior_params),
+    "collect_chunk": (abstract,),
+    "train_chunk": (abstract, plan.hp),
+    "evaluate": (abstract,),
+  }
   options = jax.profiler.ProfileOptions()
   options.python_tracer_level = 0
   rows = []
@@ -101,17 +103,19 @@ def _child(args: argparse.Namespace) -> dict:
     lowered.compile()
     t4 = time.perf_counter()
     jax.profiler.stop_trace()
+    phases = _phases(trace_dir)
+    shutil.rmtree(trace_dir, ignore_errors=True)
     delta = {k: events[k] - before.get(k, 0) for k in events if events[k] != before.get(k, 0)}
     rows.append(
       dict(
         program=name,
-        trace_s=t1 - t0,
+        trace_s=t1 - t0 + (t_shape if name == "init" else 0.0),
         lower_s=t2 - t1,
         compile_s=t4 - t3,
         stablehlo_lines=lowered.as_text().count("\n"),
         cache_hits=delta.get("/jax/compilation_cache/cache_hits", 0),
         cache_misses=delta.get("/jax/compilation_cache/cache_misses", 0),
-        **_phases(trace_dir),
+        **phases,
       )
     )
   return dict(rows=rows)
