@@ -1181,29 +1181,23 @@ def plan(args: argparse.Namespace) -> dict[str, Any]:
   return out
 
 
-def main(argv: list[str] | None = None) -> dict[str, Any]:
-  args = parse_args(argv)
-  from tapjax.envs import file_safe
+@contextlib.contextmanager
+def _section(result: dict[str, Any], name: str):
+  """Adds the wall seconds of the block to ``result["section_s"][name]``, so a slow benchmark
+  says where its time went."""
+  t0 = time.perf_counter()
+  yield
+  section_s = result.setdefault("section_s", {})
+  section_s[name] = round(section_s.get(name, 0.0) + time.perf_counter() - t0, 1)
 
-  if args.suites is not None:
-    return _suites_main(args, argv)
-  if args._e2e is not None:  # child process of _e2e_subprocess
-    payload = json.loads(args._e2e)
-    if "mode" not in payload:  # a bare config, as before: end_to_end of it
-      result = end_to_end(TrainConfig.from_dict(payload), args.chunks, args.prior)
-    else:
-      result = _child(payload)
-    print(json.dumps(result))
-    return {}
-  name = file_safe(args.task)
-  outputs = [check_out_dir(args.out) / f"{name}.{ext}" for ext in ("json", "md")]
-  existing = [str(p) for p in outputs if p.exists()]
-  if existing and not args.overwrite:  # checked before any timing
-    raise TapjaxError(
-      f"{' and '.join(existing)} already exist; pass --overwrite to replace them, or another --out"
-    )
-  rows = plan(args)
 
+def _log(what: str, row: dict[str, Any]) -> None:
+  shown = {k: v for k, v in row.items() if not k.endswith("_rounds")}
+  print(f"{what}: {json.dumps(shown)}", flush=True)
+
+
+def _header(args: argparse.Namespace, argv: list[str] | None) -> dict[str, Any]:
+  """The result's description of the task, the machine and the run's settings."""
   import platform
 
   import jax
@@ -1228,24 +1222,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     "rounds": {"physics": args.rounds, "updates": args.rounds, "end_to_end": args.e2e_rounds},
     "ratios": [],
   }
-  if rows["scaling"]:
-    result["rounds"]["scaling"] = args.e2e_rounds
-  t_all = time.perf_counter()
-  section_s = result["section_s"] = {}
-  gemm = GemmSamples(args.matmul_dtypes)
+  return result
 
-  @contextlib.contextmanager
-  def section(name):  # wall seconds of each section, so a slow benchmark says where its time went
-    t0 = time.perf_counter()
-    yield
-    section_s[name] = round(section_s.get(name, 0.0) + time.perf_counter() - t0, 1)
 
-  def log(what, row):
-    shown = {k: v for k, v in row.items() if not k.endswith("_rounds")}
-    print(f"{what}: {json.dumps(shown)}", flush=True)
-
+def _in_process_rows(args, rows, result, gemm) -> None:
+  """Physics and update-only rows: compiled together in this process, timed in rounds."""
   # This process's rows, physics and update only: all compiled first, together.
-  with section("compile"):
+  with _section(result, "compile"):
     physics_programs = {
       f"physics {n} {bare}": physics_program(args.task, n, args.physics_steps, bare)
       for n, bare in rows["physics"]
@@ -1259,7 +1242,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     executables, seconds = compile_all(physics_programs | update_programs, args.compile_threads)
     print(f"compiled {len(executables)} programs of this process", flush=True)
 
-  with section("physics"):
+  with _section(result, "physics"):
     timed = run_rounds(physics_programs, executables, args.rounds, gemm)
     result["physics"] = []
     for n, bare in rows["physics"]:
@@ -1272,13 +1255,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
       row |= {which: float(np.median(t["rates"])), f"{which}_rounds": t["rates"]}
       row[f"{which}_compile_s"] = seconds[f"physics {n} {bare}"][0]
     for p in result["physics"]:
-      log(f"physics, {p['envs']} envs", p)
+      _log(f"physics, {p['envs']} envs", p)
       if "bare_step" in p:
         what = f"{p['envs']} envs: tapjax env speed / the bare step's"
         ratio = ratio_of_rounds(p["tapjax_env_rounds"], p["bare_step_rounds"])
         result["ratios"].append({"section": "physics", "ratio": what, **ratio})
 
-  with section("updates"):
+  with _section(result, "updates"):
     timed = run_rounds(update_programs, executables, args.rounds, gemm)
     result["updates"] = []
     for i, row in enumerate(rows["updates"]):
@@ -1299,12 +1282,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "compile_s": seconds[i][0],
       }
       result["updates"].append(u)
-      log(f"update {_label(u)}, {u['seeds']} seeds, {dt}", u)
+      _log(f"update {_label(u)}, {u['seeds']} seeds, {dt}", u)
     result["ratios"] += row_ratios(result["updates"], "updates_per_s_rounds", "updates")
   del executables, timed, physics_programs, update_programs  # their memory, before the children
 
+
+def _end_to_end_rows(args, rows, result, gemm) -> None:
+  """End-to-end rows: all of one algo in ONE child process, timed in interleaved rounds."""
   result["end_to_end"], result["end_to_end_process"] = [], {}
-  with section("end_to_end"):
+  with _section(result, "end_to_end"):
     groups: dict[str, list[dict[str, Any]]] = {}
     for row in rows["end_to_end"]:
       groups.setdefault(row["algo"], []).append(row)
@@ -1325,7 +1311,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
       for i, row in enumerate(group):
         e = {k: v for k, v in row.items() if k != "config"} | child["rows"][str(i)]
         result["end_to_end"].append(e)
-        log(f"end to end {_label(e)}, {e['seeds']} seeds, {e['matmul_dtype']}", e)
+        _log(f"end to end {_label(e)}, {e['seeds']} seeds, {e['matmul_dtype']}", e)
       result["end_to_end_process"][algo] = {
         "programs": len(group),
         "compile_wall_s": child["compile_wall_s"],
@@ -1335,19 +1321,28 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         result["end_to_end"][-len(group) :], "seed_steps_per_s_rounds", "end_to_end"
       )
 
+
+def _memory_row(args, rows, result) -> None:
+  """One config alone in its own child process at the paper's buffers: RSS and compile (if
+  ``--memory`` names one)."""
   if rows["memory"] is not None:
-    with section("memory"):
+    with _section(result, "memory"):
       m = rows["memory"]
       payload = {"mode": "memory", "config": json.loads(m["config"].to_json())}
       payload |= {"chunks": args.chunks, "prior": args.prior}
       print("memory and compile, one config alone ...", flush=True)
       e = _e2e_subprocess(payload)
       result["memory"] = {k: v for k, v in m.items() if k != "config"} | e
-      log("memory and compile", result["memory"])
+      _log("memory and compile", result["memory"])
+
+
+def _scaling_rows(args, rows, result) -> None:
+  """One config's seeds, a grid of them, and the grid sharded, in one child process."""
+  import jax
 
   result["scaling"] = []
   if rows["scaling"]:
-    with section("scaling"):
+    with _section(result, "scaling"):
       cpu = jax.default_backend() == "cpu"
       n_dev = args.scaling_devices
       result["scaling_process"] = f" with {n_dev} forced XLA host devices" if cpu else ""
@@ -1364,7 +1359,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
       for label, _ in rows["scaling"]:
         e = {"row": label, "buffer_size": args.scaling_buffer, **child["rows"][label]}
         result["scaling"].append(e)
-        log(f"scaling, {label}", e)
+        _log(f"scaling, {label}", e)
       one = result["scaling"][0]["seed_steps_per_s_rounds"]
       key = "seed_steps_per_s_rounds"
       for e in result["scaling"][1:]:
@@ -1379,6 +1374,39 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
           {"section": "scaling", "ratio": what, **ratio_of_rounds(sharded, grid)}
         )
 
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+  args = parse_args(argv)
+  from tapjax.envs import file_safe
+
+  if args.suites is not None:
+    return _suites_main(args, argv)
+  if args._e2e is not None:  # child process of _e2e_subprocess
+    payload = json.loads(args._e2e)
+    if "mode" not in payload:  # a bare config, as before: end_to_end of it
+      result = end_to_end(TrainConfig.from_dict(payload), args.chunks, args.prior)
+    else:
+      result = _child(payload)
+    print(json.dumps(result))
+    return {}
+  name = file_safe(args.task)
+  outputs = [check_out_dir(args.out) / f"{name}.{ext}" for ext in ("json", "md")]
+  existing = [str(p) for p in outputs if p.exists()]
+  if existing and not args.overwrite:  # checked before any timing
+    raise TapjaxError(
+      f"{' and '.join(existing)} already exist; pass --overwrite to replace them, or another --out"
+    )
+  rows = plan(args)
+  result = _header(args, argv)
+  if rows["scaling"]:
+    result["rounds"]["scaling"] = args.e2e_rounds
+  t_all = time.perf_counter()
+  result["section_s"] = {}
+  gemm = GemmSamples(args.matmul_dtypes)
+  _in_process_rows(args, rows, result, gemm)
+  _end_to_end_rows(args, rows, result, gemm)
+  _memory_row(args, rows, result)
+  _scaling_rows(args, rows, result)
   result["gemm_samples"] = gemm.samples
   result["gemm_gflops"] = {dt: float(np.median(v)) for dt, v in gemm.samples.items()}
   result["gemm_range"] = {dt: [min(v), max(v)] for dt, v in gemm.samples.items()}
