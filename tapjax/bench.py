@@ -1187,7 +1187,7 @@ def _section(result: dict[str, Any], name: str):
   says where its time went."""
   t0 = time.perf_counter()
   yield
-  section_s = result.setdefault("section_s", {})
+  section_s = result["section_s"]  # made by main, where the result's keys are ordered
   section_s[name] = round(section_s.get(name, 0.0) + time.perf_counter() - t0, 1)
 
 
