@@ -314,46 +314,97 @@ def test_mjx_copy_pairs_are_mujocos():
 
 def test_mocap_box_keeps_the_switched_off_pairs_apart():
   """The bounds behind the switched-off pairs: native MuJoCo driving the mocap to every corner and
-  edge-middle of its box (full speed, fingers opening and closing), the gripper's boxes stay
-  within |x| < 0.6 and y > 0.3 (side walls at |x| >= 0.68, front wall y <= 0.22) and its mesh
-  above z 0.07 (table top 0, object top 0.04 standing); it prints how near the mesh comes to the
-  back wall, whose pair stays on."""
+  edge-middle of its box, then oscillating it at the box's far edge (full speed, periods of 1 to
+  13 steps, fingers opening and closing) and random drives biased toward the back wall: the
+  gripper's boxes stay within |x| < 0.6 and y > 0.3 (side walls at |x| >= 0.68, front wall
+  y <= 0.22) and its mesh above z 0.07 (table top 0, object top 0.04 standing). It prints how
+  near the mesh comes to the back wall: it reaches it, so that pair stays on."""
   model = mw.metaworld_model()
   model.geom_contype[model.geom("objGeom").id] = 0  # the object is not what bounds the arm
   data = mujoco.MjData(model)
   with np.load(mw.RESET_STATE) as r:
     for f in ("qpos", "qvel", "mocap_pos", "mocap_quat", "qacc_warmstart"):
       getattr(data, f)[:] = r[f]
+  mujoco.mj_forward(model, data)
   hand = model.body("right_hand").id
   is_mesh = model.geom_type == mujoco.mjtGeom.mjGEOM_MESH
   (mesh_geom,) = np.flatnonzero((model.geom_bodyid == hand) & is_mesh)  # eGripperBase
   mesh = model.geom_dataid[mesh_geom]
   adr, num = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
   verts = model.mesh_vert[adr : adr + num]
+  walls = np.flatnonzero(model.geom_bodyid == model.body("RetainingWall").id)
+  back = walls[np.argmax(data.geom_xpos[walls, 1])]
   boxes = [model.geom(n).id for n in mw.GRIPPER_GEOMS]
   signs = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)])
   lo, hi = mw.MOCAP_LOW, mw.MOCAP_HIGH
+  bounds = dict(box_x=0.0, box_y=1.0, mesh_z=1.0, wall=1.0)
+
+  def step(delta, grip):
+    data.mocap_pos[0] = np.clip(data.mocap_pos[0] + delta, lo, hi)
+    data.mocap_quat[0] = mw.MOCAP_QUAT
+    data.ctrl[:] = (grip, -grip)
+    mujoco.mj_step(model, data, nstep=mw.FRAME_SKIP)
+    world = data.geom_xpos[mesh_geom] + verts @ data.geom_xmat[mesh_geom].reshape(3, 3).T
+    bounds["mesh_z"] = min(bounds["mesh_z"], world[:, 2].min())
+    wall = mujoco.mj_geomDistance(model, data, mesh_geom, back, 0.1, None)
+    bounds["wall"] = min(bounds["wall"], wall)
+    for g in boxes:
+      corners = (signs * model.geom_size[g]) @ data.geom_xmat[g].reshape(3, 3).T
+      corners += data.geom_xpos[g]
+      bounds["box_x"] = max(bounds["box_x"], np.abs(corners[:, 0]).max())
+      bounds["box_y"] = min(bounds["box_y"], corners[:, 1].min())
+
   targets = [np.where(np.asarray(s) < 0, lo, hi) for s in signs] + [(lo + hi) / 2]
-  box_x, box_y, mesh_z, mesh_y = 0.0, 1.0, 1.0, 0.0
   for target in targets:
     for t in range(150):
-      step = np.clip(target - data.mocap_pos[0], -mw.ACTION_SCALE, mw.ACTION_SCALE)
-      data.mocap_pos[0] = np.clip(data.mocap_pos[0] + step, lo, hi)
-      data.mocap_quat[0] = mw.MOCAP_QUAT
-      data.ctrl[:] = (1, -1) if t % 100 < 50 else (-1, 1)
-      mujoco.mj_step(model, data, nstep=mw.FRAME_SKIP)
-      world = data.geom_xpos[mesh_geom] + verts @ data.geom_xmat[mesh_geom].reshape(3, 3).T
-      mesh_z, mesh_y = min(mesh_z, world[:, 2].min()), max(mesh_y, world[:, 1].max())
-      for g in boxes:
-        corners = (signs * model.geom_size[g]) @ data.geom_xmat[g].reshape(3, 3).T
-        corners += data.geom_xpos[g]
-        box_x, box_y = max(box_x, np.abs(corners[:, 0]).max()), min(box_y, corners[:, 1].min())
-  walls = np.flatnonzero(model.geom_bodyid == model.body("RetainingWall").id)
-  back = walls[np.argmax(data.geom_xpos[walls, 1])]
-  back_face = data.geom_xpos[back, 1] - model.geom_size[back, 1]
-  print(f"gripper boxes |x| <= {box_x:.3f}, y >= {box_y:.3f}; gripper mesh z >= {mesh_z:.3f},")
-  print(f"y <= {mesh_y:.3f} (back wall's face at y {back_face:.3f})")
-  assert box_x < 0.6 and box_y > 0.3 and mesh_z > 0.07
+      step(
+        np.clip(target - data.mocap_pos[0], -mw.ACTION_SCALE, mw.ACTION_SCALE),
+        1 if t % 100 < 50 else -1,
+      )
+  for x in (-1, 0, 1):  # at the far edge, low: the mesh's nearest to the wall
+    for period in (1, 5, 13):
+      for _ in range(80):
+        step(np.array([x, 1, -1]) * mw.ACTION_SCALE, 1)
+      for t in range(120):
+        y = 1 if (t // period) % 2 == 0 else -1
+        step(np.array([x, y, -1]) * mw.ACTION_SCALE, (-1) ** (t // 7))
+  rng = np.random.default_rng(0)
+  for _ in range(1000):  # random, biased toward the back wall
+    a = np.r_[rng.uniform(-1, 1), rng.uniform(-0.2, 1), rng.uniform(-1, 1)]
+    step(a * mw.ACTION_SCALE, rng.uniform(-1, 1))
+  print(
+    f"gripper boxes |x| <= {bounds['box_x']:.3f}, y >= {bounds['box_y']:.3f}; gripper mesh "
+    f"z >= {bounds['mesh_z']:.3f}, >= {bounds['wall']:.4f} from the back wall"
+  )
+  assert bounds["box_x"] < 0.6 and bounds["box_y"] > 0.3 and bounds["mesh_z"] > 0.07
+
+
+def test_gripper_hull_is_within_its_bound_of_the_full_hull():
+  """The MJX copy's coarser hull of the gripper mesh (``GRIPPER_HULL_VERTICES`` vertices, MuJoCo's
+  ``maxhullvert``): the mesh and its frame are Meta-World's, the hull's vertices are vertices of
+  the mesh, and in 20,000 random directions its support lies inside the full hull's and within
+  1.2 mm of it, so a contact with the back wall starts at most that much later."""
+
+  def mesh_and_hull(model):
+    mesh = model.mesh("eGripperBase").id
+    adr, numvert = model.mesh_graphadr[mesh], model.mesh_graph[model.mesh_graphadr[mesh]]
+    hull_ids = model.mesh_graph[adr + 2 + numvert : adr + 2 + 2 * numvert]
+    verts = model.mesh_vert[model.mesh_vertadr[mesh] :][: model.mesh_vertnum[mesh]]
+    (geom,) = np.flatnonzero(model.geom_dataid == mesh)
+    frame = np.r_[model.geom_pos[geom], model.geom_quat[geom]]
+    return verts, frame, verts[hull_ids]
+
+  verts, frame, full = mesh_and_hull(mw.metaworld_model())
+  our_verts, our_frame, coarse = mesh_and_hull(mw.mjx_source_model())
+  np.testing.assert_array_equal(our_verts, verts)
+  np.testing.assert_array_equal(our_frame, frame)
+  assert len(coarse) == mw.GRIPPER_HULL_VERTICES < len(full)
+  assert np.abs(coarse[:, None] - verts[None]).max(-1).min(1).max() == 0  # mesh vertices
+  directions = np.random.default_rng(0).normal(size=(20_000, 3))
+  directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+  gap = (directions @ full.T).max(1) - (directions @ coarse.T).max(1)
+  print(f"coarse hull's support inside the full one's by at most {1e3 * gap.max():.2f} mm")
+  assert gap.min() > -1e-6 and gap.max() < 1.2e-3
 
 
 def test_evaluation_reports_success_for_a_task_with_a_success_test():

@@ -28,7 +28,9 @@ experiments/metaworld_reach/PORT_NOTES.md. What matches Meta-World, and how:
   and MuJoCo's margin kept, this contact set is bit-identical to Meta-World's over 300 steps of
   the gripper pushing the object; with margin 0 the trajectory parts once the gripper touches
   the object (contacts are chaotic), and that is the one physical change MJX forces besides the
-  prism. MJX also warns that the gripper mesh has a coplanar face of more than 20 vertices.
+  prism. One change is for speed: the gripper mesh's collision hull (its pair with the back wall,
+  which the arm can reach) has 128 of its 883 vertices (MuJoCo's ``maxhullvert``), within 1.2 mm
+  of the full hull in every direction; with the full hull that pair was half of a physics step.
 - Action (4, [-1, 1]): ``set_xyz_action``: mocap += clip(a[:3], -1, 1) * 0.01, clipped to the
   mocap box (-0.5, 0.4, 0.05)..(0.5, 1, 0.5), mocap quat (1, 0, 1, 0); ctrl = (a[3], -a[3]) on the
   two finger position actuators (clamped to ctrlrange by MJX as by MuJoCo).
@@ -84,6 +86,9 @@ TARGET_RADIUS = 0.05
 RESET_HAND_STEPS = 50
 WELD_EQ_DATA = np.array([0, 0, 0, 0, 0, 0, -1, 0, 0, 0, 5.0])  # reset_mocap_welds, 11 fields
 PRISM_SIDES = 16
+# The gripper mesh's convex hull in the MJX copy (MuJoCo's ``maxhullvert``; its full hull has 883
+# vertices): tests/test_port_metaworld.py bounds how far inside the full hull it lies.
+GRIPPER_HULL_VERTICES = 128
 GRIPPER_GEOMS = ("rightclaw_it", "rightpad_geom", "leftclaw_it", "leftpad_geom")
 OBS_DIM, ACTION_DIM = 39, 4
 
@@ -152,6 +157,9 @@ def mjx_source_model(pair_margin: float | None = 0.0, prism: bool = True) -> muj
       wall.conaffinity = 0
   for other in ("tablelink", "obj"):
     spec.add_exclude(bodyname1="right_hand", bodyname2=other)
+  # Its one pair left, vs the back wall, can touch (the test's drives reach it), so it stays on
+  # with a coarser hull: with all 883 vertices that pair was half of a physics step's time.
+  spec.mesh("eGripperBase").maxhullvert = GRIPPER_HULL_VERTICES
   # The two fingers' boxes: their slide ranges keep them >= 18 mm apart (margins 2 mm).
   for right in ("rightclaw", "rightpad"):
     for left in ("leftclaw", "leftpad"):
