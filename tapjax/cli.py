@@ -82,14 +82,17 @@ def cmd_tasks(argv: list[str]) -> None:
     b = presets.paper_budget(task)
     return "" if b is None else f"{b.steps:.0e} / {b.eval_every:.0e}".replace("e+0", "e")
 
-  print(f"{'task':<36}{'obs':>5}{'act':>5}  {'paper budget':<13} source")
+  print(f"{'task':<36}{'obs':>5}{'act':>5}{'episode':>8}  {'paper budget':<13} source")
   for name, spec in sorted(TASKS.items(), key=lambda item: (item[1].source != "tapjax", item[0])):
     source = (
       f"MuJoCo Playground's {spec.playground_name}"
       if spec.source == "playground"
-      else "tapjax, dm_control's model and task"
+      else f"tapjax, {spec.origin}'s model and task"
     )
-    print(f"{name:<36}{spec.obs_dim:>5}{spec.action_dim:>5}  {budget(name):<13} {source}")
+    print(
+      f"{name:<36}{spec.obs_dim:>5}{spec.action_dim:>5}{spec.episode_length:>8}  "
+      f"{budget(name):<13} {source}"
+    )
   print("\nNot available (tasks of the paper's environments that MJX cannot simulate):")
   for name, reason in sorted(presets.UNAVAILABLE.items()):
     print(f"{name:<36}{reason}")
@@ -97,10 +100,12 @@ def cmd_tasks(argv: list[str]) -> None:
 
 TASKS_HELP = """usage: tapjax tasks
 
-Lists every task: observation and action sizes, the TAP paper's budget for the task's
-environment (steps / evaluation interval, its Appendix B; blank: the paper does not run it;
-walker's is tapjax's choice, the paper gives none), and its source: a bare name is tapjax's
-own port, built from dm_control's model and task code and checked against dm_control;
+Lists every task: observation and action sizes, its episode length (the task's own time limit,
+what --episode-length 0, the default, means), the TAP paper's budget for the task's
+environment (steps / evaluation interval, its Appendix B and Fig. 7; blank: the paper does not
+run it; walker's, and Meta-World's interval, are tapjax's choice), and its source: a bare name
+is tapjax's own port, built from dm_control's model and task code and checked against
+dm_control (metaworld_reach: Meta-World's, checked against Meta-World);
 playground/<task> is MuJoCo Playground's port (kept for comparison with Playground-based work:
 its physics and resets differ from dm_control's). Then the tasks of the paper's environments
 that MJX cannot simulate, with what MJX said."""

@@ -24,7 +24,7 @@ from tapjax.choices import (
   TAP_CRITICS,
 )
 from tapjax.errors import TapjaxError
-from tapjax.tasks import PLAYGROUND_PREFIX, TASKS
+from tapjax.tasks import PLAYGROUND_PREFIX, TASKS, task_spec
 
 CONFIG_FORMAT = 2
 """config.json's ``format``: 2 from tapjax's own Control Suite on, where a bare task name means
@@ -88,8 +88,9 @@ class TrainConfig:
   """Uniformly random actions (and no updates) for this many initial steps."""
   chunk_steps: int = 1000
   """Steps run per jitted call (lax.scan); must divide steps, start_steps and eval_every."""
-  episode_length: int = 1000
-  """Time limit of an episode; reaching it is a truncation, not a terminal state."""
+  episode_length: int = 0
+  """Time limit of an episode; reaching it is a truncation, not a terminal state. 0: the task's
+  own (1000 for the Control Suite, Meta-World's 500)."""
   batch_size: int = 256
   buffer_size: int = 1_000_000
   """Replay capacity per seed (allocated: min(buffer_size, steps), which holds the same data)."""
@@ -234,20 +235,24 @@ def read_saved(data: dict[str, Any]) -> dict[str, Any]:
 
 
 def resolve(config: TrainConfig) -> TrainConfig:
-  """Fills the fields whose default depends on the algorithm (``policy_freq=0``). Called once,
-  where a config enters (``run``, the CLI, ``bench``); ``make_trainer`` takes the result."""
+  """Fills the fields whose default depends on the algorithm (``policy_freq=0``) or the task
+  (``episode_length=0``; an unknown task is a one-line error here). Called once, where a config
+  enters (``run``, the CLI, ``bench``); ``make_trainer`` takes the result."""
+  fills = {}
   if config.policy_freq == 0 and config.algo in DEFAULT_POLICY_FREQ:
-    return dataclasses.replace(config, policy_freq=DEFAULT_POLICY_FREQ[config.algo])
-  return config
+    fills["policy_freq"] = DEFAULT_POLICY_FREQ[config.algo]
+  if config.episode_length == 0:
+    fills["episode_length"] = task_spec(config.task).episode_length
+  return dataclasses.replace(config, **fills) if fills else config
 
 
 def check_resolved(config: TrainConfig) -> None:
   """Refuses a config that still holds a default to fill (``resolve`` was not called)."""
-  if config.policy_freq == 0:
-    raise TapjaxError(
-      "this config is not resolved (policy_freq=0 means the algo's default): pass "
-      "tapjax.config.resolve(config)"
-    )
+  for name, means in (("policy_freq", "the algo's default"), ("episode_length", "the task's")):
+    if getattr(config, name) == 0:
+      raise TapjaxError(
+        f"this config is not resolved ({name}=0 means {means}): pass tapjax.config.resolve(config)"
+      )
 
 
 def check_fields(config: TrainConfig) -> None:

@@ -145,9 +145,12 @@ class Env(NamedTuple):
   episode_length: int
 
 
-def make_env(task: str, episode_length: int = 1000) -> Env:
-  """Wraps a task: fresh random resets, truncation at ``episode_length``, NaN faults."""
+def make_env(task: str, episode_length: int | None = None) -> Env:
+  """Wraps a task: fresh random resets, truncation at ``episode_length`` (None: the task's own,
+  ``TaskSpec.episode_length``), NaN faults."""
   spec = task_spec(task)
+  if episode_length is None:
+    episode_length = spec.episode_length
   inner = load_task(task)
 
   def reset(key: chex.Array) -> EnvState:

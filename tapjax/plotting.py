@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from tapjax import stats
+from tapjax.tasks import return_range
 
 SEED_LINES = 5
 
@@ -78,10 +79,10 @@ def run_plot(
   runs: dict[str, list[dict[str, Any]]], path: Path, algo: str, task: str, episode_length: int
 ) -> None:
   """A run directory's ``learning_curve.png`` (tapjax train's, and experiments/results.py's
-  redrawing of committed runs): DMC returns lie in [0, episode_length]."""
+  redrawing of committed runs), over the task's return range (``tasks.return_range``)."""
   learning_curve(
     runs,
     path,
     title=f"{algo} {task}: mean, 95% bootstrap CI",
-    return_range=(0.0, float(episode_length)),
+    return_range=return_range(task, episode_length),
   )

@@ -4,7 +4,9 @@ The paper runs 20 tasks in 8 DMC environments and gives budgets by environment: 
 evaluated every 5e4, for humanoid, hopper and dog; 2e6 / 2e4 for quadruped and fish; 1e6 / 1e4
 for cartpole and finger. It names walker among its environments but gives it no budget: tapjax
 uses 2e6 / 2e4, the paper's "medium complexity locomotion" budget (walker is a 2-D walker like
-hopper but learns faster than it; this is tapjax's choice, not the paper's).
+hopper but learns faster than it; this is tapjax's choice, not the paper's). Its appendix's
+Fig. 7 runs Meta-World's reach-v3 for 0.5M steps and states no evaluation interval: tapjax
+evaluates it every 1e4 (its choice, as claim C6 of experiments/claims registers it).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ PAPER_BUDGETS: dict[str, Budget] = {
   "walker": Budget(2_000_000, 20_000),  # not in Appendix B: tapjax's choice (module docstring)
   "cartpole": Budget(1_000_000, 10_000),
   "finger": Budget(1_000_000, 10_000),
+  "metaworld": Budget(500_000, 10_000),  # Fig. 7; the interval is tapjax's (module docstring)
 }
 """Steps per seed and evaluation interval by environment (the task name's first word)."""
 

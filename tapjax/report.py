@@ -24,8 +24,9 @@ signed-rank; P(improvement) the fraction of seed pairs the variant wins) where t
 seeds share initial networks and evaluation states (same task, algorithm, first seed, network
 sizes and random start steps), unpaired (Mann-Whitney U; rliable's P(improvement)) otherwise;
 the p-values of the whole report are Holm-corrected together (``--no-holm``: not). Across
-several tasks: the IQM of the final return normalised by the episode length (DMC returns lie in
-[0, episode length]) with stratified bootstrap over tasks, and performance profiles.
+several tasks: the IQM of the final return normalised by the task's largest return
+(``tasks.return_range``: the episode length on a Control Suite task, whose rewards lie in
+[0, 1]) with stratified bootstrap over tasks, and performance profiles.
 
 ``tapjax report --ledger FILE [--out RESULTS.md]`` reports a claims ledger instead
 (``load_ledger``; experiments/claims/README.md): each claim names its two runs, seeds, budget,
@@ -49,7 +50,7 @@ from tapjax import plotting, rundir, stats
 from tapjax.config import read_saved
 from tapjax.errors import TapjaxError, check_out_dir
 from tapjax.presets import paper_budget
-from tapjax.tasks import file_safe
+from tapjax.tasks import file_safe, return_range
 
 # Config fields that fix a seed's initial networks, random start-up actions and evaluation
 # states: runs that agree on them are compared seed by seed.
@@ -403,15 +404,16 @@ def across_tasks(tasks: dict[str, list[Variant]], tables: dict, reps: int, out: 
     cols = []
     for task, variants in tasks.items():
       length = next(v for v in variants if v.label == lab).config["episode_length"]
-      cols.append(tables[task]["per_metric"][lab]["final"] / length)
+      cols.append(tables[task]["per_metric"][lab]["final"] / return_range(task, length)[1])
     n = min(map(len, cols))
     scores[lab] = np.stack([c[:n] for c in cols], axis=1)  # [seeds, tasks]
   lines = [
     "",
     f"## Across {len(tasks)} tasks",
     "",
-    "Final return / episode length, IQM and mean over tasks x seeds [95% stratified bootstrap "
-    "CI]; performance profiles in `performance_profile.png`.",
+    "Final return / the task's largest return (its episode length on a Control Suite task), IQM "
+    "and mean over tasks x seeds [95% stratified bootstrap CI]; performance profiles in "
+    "`performance_profile.png`.",
     "",
     "| variant | IQM | mean |",
     "|---|---:|---:|",
@@ -480,7 +482,7 @@ def report(
     tasks.setdefault(v.task, []).append(v)
   tables = {task: task_table(vs, threshold, baseline, reps) for task, vs in tasks.items()}
   for task, vs in tasks.items():  # one bootstrap per curve, for the table and the PNG
-    returns = (0.0, float(vs[0].config["episode_length"]))
+    returns = return_range(task, vs[0].config["episode_length"])
     tables[task]["bands"] = {v.label: plotting.curve(v.rows, returns, reps) for v in vs}
   tests = [t for table in tables.values() for t in table["tests"]]
   if holm:
@@ -495,7 +497,7 @@ def report(
       {v.label: v.rows for v in vs},
       out / name,
       title=f"{task}, {vs[0].config['algo']}: mean, 95% bootstrap CI",
-      return_range=(0.0, float(vs[0].config["episode_length"])),
+      return_range=return_range(task, vs[0].config["episode_length"]),
       reps=reps,
       bands=tables[task]["bands"],
     )

@@ -37,6 +37,9 @@ class TaskSpec(NamedTuple):
   action_dim: int
   source: str = "playground"  # "playground" (MuJoCo Playground's port) or "tapjax" (tapjax.ports)
   compiler_options: tuple[tuple[str, Any], ...] = ()  # ports.PortSpec.compiler_options
+  episode_length: int = 1000  # the task's own time limit (TrainConfig's episode_length=0)
+  max_reward: float = 1.0  # a step's reward lies in [0, max_reward]
+  origin: str = "dm_control"  # a tapjax port: whose model and task code it reproduces
 
 
 PLAYGROUND_PREFIX = "playground/"
@@ -79,7 +82,16 @@ _PLAYGROUND_TASKS = {
 
 TASKS: dict[str, TaskSpec] = {
   # tapjax's own suite, checked against dm_control (adding a task: tapjax/ports/__init__.py).
-  name: TaskSpec(name, port.obs_dim, port.action_dim, "tapjax", port.compiler_options)
+  name: TaskSpec(
+    name,
+    port.obs_dim,
+    port.action_dim,
+    "tapjax",
+    port.compiler_options,
+    port.episode_length,
+    port.max_reward,
+    port.origin,
+  )
   for name, port in ports.PORTS.items()
 } | {
   PLAYGROUND_PREFIX + _snake(name): TaskSpec(name, obs, act)
@@ -105,3 +117,9 @@ def task_spec(task: str) -> TaskSpec:
   if task not in TASKS:
     raise TapjaxError(f"unknown task {task!r}; valid tasks: {', '.join(sorted(TASKS))}")
   return TASKS[task]
+
+
+def return_range(task: str, episode_length: int) -> tuple[float, float]:
+  """The range an undiscounted ``episode_length``-step return of ``task`` lies in: [0, 1000] for
+  a Control Suite task's 1000 steps, [0, 5000] for Meta-World's 500 (rewards up to 10)."""
+  return 0.0, task_spec(task).max_reward * episode_length

@@ -1,6 +1,7 @@
 """Every task traces with its recorded sizes and impl="jax", one Playground port per model runs
 under jit (tapjax's own ports are compiled and checked against dm_control in
-tests/test_port_<environment>.py); truncation keeps the true s'; a saved run keeps its suite."""
+tests/test_port_<environment>.py); truncation keeps the true s'; a saved run keeps its suite; a
+task brings its episode length and return range."""
 
 import json
 import os
@@ -12,9 +13,11 @@ import numpy as np
 import pytest
 
 from tapjax import replay
-from tapjax.config import TrainConfig, read_saved
+from tapjax.config import TrainConfig, check_resolved, read_saved, resolve
 from tapjax.envs import PLAYGROUND_PREFIX, TASKS, file_safe, load_task, make_env, task_spec
+from tapjax.errors import TapjaxError
 from tapjax.presets import environment
+from tapjax.tasks import return_range
 
 # One Playground port per MuJoCo model is compiled and run; the other tasks of a domain share its
 # physics and differ in reward/initial-state code, which tracing (eval_shape) checks without an
@@ -89,6 +92,22 @@ def test_saved_runs_keep_their_suite():
   assert TrainConfig.from_dict(legacy).task == "playground/humanoid_walk"
   assert read_saved(legacy | {"task": "quadruped_walk"})["task"] == "quadruped_walk"
   assert read_saved(saved | {"task": "playground/walker_run"})["task"] == "playground/walker_run"
+
+
+def test_a_task_brings_its_episode_length_and_return_range():
+  """``--episode-length 0`` (the default) is the task's own time limit: dm_control's 1000 steps,
+  Meta-World's 500; a given length is kept. The return range that plots and reports use is the
+  task's largest reward times the length (Meta-World's rewards reach 10)."""
+  assert resolve(TrainConfig(task="cartpole_balance")).episode_length == 1000
+  assert resolve(TrainConfig(task="playground/walker_walk")).episode_length == 1000
+  assert resolve(TrainConfig(task="metaworld_reach")).episode_length == 500
+  assert resolve(TrainConfig(task="metaworld_reach", episode_length=200)).episode_length == 200
+  with pytest.raises(TapjaxError, match=r"^unknown task 'nope'; valid tasks: "):
+    resolve(TrainConfig(task="nope"))
+  with pytest.raises(TapjaxError, match=r"episode_length=0 means the task's"):
+    check_resolved(TrainConfig(policy_freq=2))
+  assert return_range("cartpole_balance", 1000) == (0.0, 1000.0)
+  assert return_range("metaworld_reach", 500) == (0.0, 5000.0)
 
 
 @pytest.mark.slow

@@ -164,6 +164,7 @@ def test_registry_and_sizes():
   port = ports.PORTS[TASK]
   assert (spec.obs_dim, spec.action_dim) == (39, 4) == (port.obs_dim, port.action_dim)
   assert dict(spec.compiler_options) == {"xla_cpu_use_fusion_emitters": False}
+  assert (spec.episode_length, spec.max_reward) == (500, 10.0)  # max_path_length; 10 * tolerance
   port = load_task(TASK)
   assert isinstance(port, mw.MetaWorldReach)
   assert (port.observation_size, port.action_size) == (39, 4)
@@ -263,6 +264,10 @@ def test_resynced_steps_match_metaworld(reference, stepper):
   assert not (differ & ~near).any()
   assert reference["success"].sum() >= 20  # the scripted episodes reach their goals
   assert reference["success"].sum() < len(reference["success"])
+  # The return range plots and reports use (tasks.return_range) holds Meta-World's rewards,
+  # which reach near its top where the goal is reached.
+  assert 0 <= reference["reward"].min() and reference["reward"].max() <= TASKS[TASK].max_reward
+  assert reference["reward"].max() > 0.9 * TASKS[TASK].max_reward
 
 
 def test_one_compilation(reference, stepper):

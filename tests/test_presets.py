@@ -19,6 +19,7 @@ from tapjax.config import TrainConfig
     ("walker_walk", 2_000_000, 20_000),
     ("cartpole_swingup", 1_000_000, 10_000),
     ("finger_turn_hard", 1_000_000, 10_000),
+    ("metaworld_reach", 500_000, 10_000),
   ],
 )
 def test_paper_budget_by_environment(task, steps, eval_every):
@@ -75,14 +76,18 @@ def test_tasks_marks_paper_budgets_ports_and_unavailable_tasks(capsys):
   lines = capsys.readouterr().out.splitlines()
   row = {line.split()[0]: line for line in lines if line and not line.startswith(" ")}
   ours = ["tapjax,", "dm_control's", "model", "and", "task"]
-  assert row["hopper_hop"].split()[1:] == ["15", "4", "5e6", "/", "5e4", *ours]
-  assert row["quadruped_walk"].split()[1:] == ["78", "12", "2e6", "/", "2e4", *ours]
+  assert row["hopper_hop"].split()[1:] == ["15", "4", "1000", "5e6", "/", "5e4", *ours]
+  assert row["quadruped_walk"].split()[1:] == ["78", "12", "1000", "2e6", "/", "2e4", *ours]
+  assert row["metaworld_reach"].split()[1:] == [
+    *["39", "4", "500", "5e5", "/", "1e4"],
+    *["tapjax,", "Meta-World", "3.1.1's", "model", "and", "task"],
+  ]
   theirs = ["MuJoCo", "Playground's"]
   assert row["playground/humanoid_walk"].split()[1:] == [
-    *["67", "21", "5e6", "/", "5e4"],
+    *["67", "21", "1000", "5e6", "/", "5e4"],
     *theirs,
     "HumanoidWalk",
   ]
-  assert row["playground/cheetah_run"].split()[1:] == ["17", "6", *theirs, "CheetahRun"]
+  assert row["playground/cheetah_run"].split()[1:] == ["17", "6", "1000", *theirs, "CheetahRun"]
   for task, reason in presets.UNAVAILABLE.items():
     assert row[task] == f"{task:<36}{reason}"

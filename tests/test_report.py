@@ -5,9 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from tapjax import stats
+from tapjax import plotting, stats
 from tapjax.errors import TapjaxError
 from tapjax.report import load, report
+from tapjax.tasks import return_range
 
 from .helpers import STEPS, write_run
 
@@ -194,6 +195,33 @@ def test_report_uses_the_steps_every_variant_has_and_spans_tasks(tmp_path):
   assert "## Across 2 tasks" in md
   for name in ("learning_curves_playground-cartpole_balance.png", "performance_profile.png"):
     assert (tmp_path / "out" / name).stat().st_size > 1000
+
+
+def test_across_tasks_normalises_by_each_tasks_return_range(tmp_path):
+  """Meta-World's returns (500 steps of rewards up to 10) are normalised by 5000, a Control Suite
+  task's by its 1000 steps: five times the returns of a cartpole task on Meta-World score as
+  that cartpole task did, and the learning curve is not clipped at the episode length."""
+  x = np.random.default_rng(3).uniform(0, 1000, (5, 5))
+  rows = {}
+  for other, returns, extra in (
+    ("cartpole_swingup", x, {}),
+    ("metaworld_reach", 5 * x, {"episode_length": 500}),
+  ):
+    root = tmp_path / other
+    write_run(root / "a" / "base", x)
+    write_run(root / "b" / "base", returns, task=other, **extra)
+    report([root / "a", root / "b"], root / "out", reps=100)
+    md = (root / "out" / "results.md").read_text().split("## Across 2 tasks")[1]
+    rows[other] = [line for line in md.splitlines() if line.startswith("| base |")]
+  assert rows["metaworld_reach"] == rows["cartpole_swingup"] and rows["metaworld_reach"]
+  evals = [
+    {"step": step, "seed": seed, "return": 5 * x[seed, i]}
+    for seed in range(5)
+    for i, step in enumerate(STEPS)
+  ]
+  _, mean, _, hi = plotting.curve(evals, return_range("metaworld_reach", 500), 100)
+  np.testing.assert_allclose(mean, 5 * x.mean(0), rtol=1e-6)  # not clipped at 500
+  assert hi.max() > 1000
 
 
 def test_report_refuses_to_overwrite_and_names_bad_input(tmp_path, capsys):

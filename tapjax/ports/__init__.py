@@ -27,6 +27,9 @@ class PortSpec(NamedTuple):
   # XLA options for every program that runs this task (``tapjax.envs.jit``), as (name, value)
   # pairs: a model that XLA:CPU's defaults compile badly gets its fix here, per task.
   compiler_options: tuple[tuple[str, Any], ...] = ()
+  episode_length: int = 1000  # the task's own time limit, in control steps (dm_control's 1000)
+  max_reward: float = 1.0  # a step's reward lies in [0, max_reward] (dm_control's: [0, 1])
+  origin: str = "dm_control"  # whose model and task code the port reproduces
 
 
 # XLA:CPU's fusion emitters (the default of the jaxlib in requirements.lock) emit a deep
@@ -52,7 +55,10 @@ PORTS: dict[str, PortSpec] = {
   "hopper_stand": PortSpec("hopper", "stand", 15, 4),
   "hopper_hop": PortSpec("hopper", "hop", 15, 4),
   # Meta-World's reach-v3 (tapjax/ports/metaworld_reach.py), not a Control Suite task.
-  "metaworld_reach": PortSpec("metaworld_reach", "reach", 39, 4, LEGACY_FUSION_EMITTERS),
+  # Meta-World's episodes are max_path_length = 500 steps; its v2 reward is 10 * a tolerance.
+  "metaworld_reach": PortSpec(
+    "metaworld_reach", "reach", 39, 4, LEGACY_FUSION_EMITTERS, 500, 10.0, "Meta-World 3.1.1"
+  ),
   "humanoid_stand": PortSpec("humanoid", "stand", 67, 21),
   "humanoid_walk": PortSpec("humanoid", "walk", 67, 21),
   "humanoid_run": PortSpec("humanoid", "run", 67, 21),

@@ -13,7 +13,8 @@ experiments/metaworld_reach/PORT_NOTES.md. What matches Meta-World, and how:
   (``_freeze_rand_vec=False``): the distribution ``MT1``'s 50 pre-drawn goals are drawn from.
 - Physics: Meta-World's model and options (0.0025 s, Euler, Newton 50/50, tolerance 1e-10,
   elliptic cone), 5 substeps per env step (``frame_skip``; 0.0125 s), 500 steps per episode
-  (``max_path_length``: pass ``--episode-length 500``; tapjax's default is dm_control's 1000).
+  (``max_path_length``: the task's own length, ``PortSpec.episode_length``, which
+  ``--episode-length`` defaults to).
   ``mj_model`` is Meta-World's model with the weld edit its constructor makes
   (``reset_mocap_welds``: eq_data anchor 0, relpose (-1, 0, 0, 0), torquescale 5).
 - The MJX copy differs where MJX 3.17's JAX backend refuses the model: it has no cylinder-box or
