@@ -117,10 +117,12 @@ class TrainConfig:
   (BSRS's eta; 1: the paper's TAP; 0: Base's targets); no effect on base, refused for hurl."""
   tap_critic: Annotated[str, _choices(TAP_CRITICS)] = "min"
   """Target critic in TAP's potential: min (of the twins, as TD3's own target) or q1."""
-  v_min: float = -100.0
-  """D4PG: lowest atom of the return support; shaped returns Q - Phi can reach -1/(1-gamma)."""
-  v_max: float = 100.0
-  """D4PG: highest atom of the return support; DMC returns are at most 1/(1-gamma) = 100."""
+  v_min: float | None = None
+  """D4PG: lowest atom of the return support; None: -v_max (shaped values Q - Phi reach
+  -max|Q|)."""
+  v_max: float | None = None
+  """D4PG: highest atom of the return support; None: the task's largest value, its largest
+  reward / (1 - gamma) (DMC 100, Meta-World 1000; times the episode length if gamma is 1)."""
   num_atoms: int = 51
   """D4PG: number of evenly spaced atoms of the categorical critic (paper Table 2: 51)."""
   n_step: int = 1
@@ -236,22 +238,47 @@ def read_saved(data: dict[str, Any]) -> dict[str, Any]:
 
 def resolve(config: TrainConfig) -> TrainConfig:
   """Fills the fields whose default depends on the algorithm (``policy_freq=0``) or the task
-  (``episode_length=0``; an unknown task is a one-line error here). Called once, where a config
+  (``episode_length=0``, ``v_max=None`` and ``v_min=None``; an unknown task is a one-line error
+  here). Called once, where a config
   enters (``run``, the CLI, ``bench``); ``make_trainer`` takes the result."""
   fills = {}
   if config.policy_freq == 0 and config.algo in DEFAULT_POLICY_FREQ:
     fills["policy_freq"] = DEFAULT_POLICY_FREQ[config.algo]
   if config.episode_length == 0:
     fills["episode_length"] = task_spec(config.task).episode_length
+  if config.v_max is None:
+    fills["v_max"] = value_bound(
+      config.task, config.gamma, fills.get("episode_length", config.episode_length)
+    )
+  if config.v_min is None:
+    fills["v_min"] = -fills.get("v_max", config.v_max)
   return dataclasses.replace(config, **fills) if fills else config
+
+
+def value_bound(task: str, gamma: float, episode_length: int | None = None) -> float:
+  """The largest discounted value on ``task``: its largest reward / (1 - gamma), rounded to 6
+  decimals (DMC's 1/(1 - 0.99) is 100.0, not 99.99999999999991); for gamma 1, the largest
+  reward times ``episode_length`` (default: the task's). A time limit truncates, so values
+  bootstrap past it and the infinite-horizon bound is the one a critic's targets obey."""
+  spec = task_spec(task)
+  if gamma < 1.0:
+    return round(spec.max_reward / (1.0 - gamma), 6)
+  return spec.max_reward * (episode_length or spec.episode_length)
 
 
 def check_resolved(config: TrainConfig) -> None:
   """Refuses a config that still holds a default to fill (``resolve`` was not called)."""
-  for name, means in (("policy_freq", "the algo's default"), ("episode_length", "the task's")):
-    if getattr(config, name) == 0:
+  unset = (
+    ("policy_freq", 0, "the algo's default"),
+    ("episode_length", 0, "the task's"),
+    ("v_min", None, "-v_max"),
+    ("v_max", None, "the task's value bound"),
+  )
+  for name, value, means in unset:
+    if getattr(config, name) == value:
       raise TapjaxError(
-        f"this config is not resolved ({name}=0 means {means}): pass tapjax.config.resolve(config)"
+        f"this config is not resolved ({name}={value} means {means}): pass "
+        "tapjax.config.resolve(config)"
       )
 
 

@@ -15,6 +15,7 @@ from tapjax.agents.d4pg import (
   d4pg_target,
   make_d4pg,
 )
+from tapjax.config import TrainConfig, check_resolved, resolve
 from tapjax.envs import Transition
 from tapjax.errors import TapjaxError
 from tapjax.networks import make_networks
@@ -135,6 +136,27 @@ def test_n_step_shaping_telescopes():
   g, boot, _ = _window(r, d, [True] * 4, gamma)
   np.testing.assert_allclose(g_shaped, g + boot * phi[-1] - phi[0], rtol=1e-5)
   np.testing.assert_allclose(boot, gamma**4, rtol=1e-6)
+
+
+def test_default_support_is_the_tasks_value_bound():
+  """--v-max unset is the task's largest value, max reward / (1 - gamma): the Control Suite's
+  [-100, 100] exactly as before (1/(1 - 0.99) rounded, so its atoms are unchanged), Meta-World's
+  [-1000, 1000] (rewards up to 10); for gamma 1 the largest reward times the episode length.
+  --v-min unset mirrors --v-max, given or not; a given bound is kept; an unresolved config is
+  refused."""
+  cartpole = resolve(TrainConfig(task="cartpole_balance"))
+  assert (cartpole.v_min, cartpole.v_max) == (-100.0, 100.0)
+  reach = resolve(TrainConfig(task="metaworld_reach"))
+  assert (reach.v_min, reach.v_max) == (-1000.0, 1000.0)
+  assert resolve(TrainConfig(task="cartpole_balance", gamma=0.9)).v_max == 10.0
+  undiscounted = resolve(TrainConfig(task="metaworld_reach", gamma=1.0, episode_length=200))
+  assert undiscounted.v_max == 2000.0
+  given = resolve(TrainConfig(task="metaworld_reach", v_max=50.0))
+  assert (given.v_min, given.v_max) == (-50.0, 50.0)
+  given = resolve(TrainConfig(task="metaworld_reach", v_min=0.0))
+  assert (given.v_min, given.v_max) == (0.0, 1000.0)
+  with pytest.raises(TapjaxError, match=r"v_max=None means the task's value bound"):
+    check_resolved(TrainConfig(policy_freq=2, episode_length=1000, v_min=-1.0))
 
 
 def test_config_validation():

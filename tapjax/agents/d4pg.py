@@ -18,7 +18,8 @@ Choices, and why:
   uniform random actions before training starts.
 * TAP's potential is the mean of the target distribution, Phi(s) = E[Z'(s, pi'(s))]
   (``value``). The shaped critic then learns Q - Phi (Eq. 9), which is negative where the
-  potential overestimates Q, so the default support is [-100, 100] (see ``TrainConfig.v_min``).
+  potential overestimates Q, so the default support is symmetric, [-V, V] with V the task's
+  largest value (``config.value_bound``: 100 on the Control Suite, 1000 on Meta-World).
 * n-step returns (``config.n_step``, default 1 as the paper's code): the replay sampler reads
   the window from consecutive rows (``replay.sample_n_staged``) and hands the update its
   return as ``r_t`` and the bootstrap discount gamma^k d as ``discount_t``, as for a 1-step
