@@ -21,10 +21,12 @@ mean of the two samples around that round.
 
 The sections (the default, ``make bench``, about 10 minutes at humanoid sizes on 2 cores):
 
-* physics only: env steps/s of the MJX task with 10 envs (``--full``: also 1 env, and the
-  task's own bare ``step`` beside tapjax's env, which also draws a fresh reset state every
-  step); ``tapjax bench --suites`` instead times every task of tapjax's own suite beside
-  Playground's port of it, interleaved, and writes OUT/suites.{json,md};
+* physics only: env steps/s of the MJX task with 10 envs at uniform random actions
+  (``--physics-actions zero``: at zero actions; MJX's solver iterates until it converges, so a
+  step costs what the state makes it) (``--full``: also 1 env, and the task's own bare ``step``
+  beside tapjax's env, which also draws a fresh reset state every step); ``tapjax bench
+  --suites`` instead times every task of tapjax's own suite beside Playground's port of it,
+  interleaved, and writes OUT/suites.{json,md};
 * update only: TD3 updates/s, Base / TAP-Self, float32 / bfloat16 matmuls (``--matmul-dtypes``),
   10 seeds (``--full``: also D4PG, and 1 seed), of the trainer's own ``update_step`` (sampling,
   the bound shaping method, the agent's update) on a full replay buffer, all rows compiled in
@@ -340,28 +342,48 @@ def run_rounds(
   return out
 
 
-def physics_program(task: str, num_envs: int, steps: int, bare: bool = False) -> Program:
-  """Steps ``num_envs`` envs of ``task`` ``steps`` times in one ``lax.scan`` at a zero action:
-  tapjax's env (it also draws a fresh reset state every step), or if ``bare`` the task's own
-  ``step``. Its helper is the batched reset that makes the start state."""
+PHYSICS_ACTIONS = ("random", "zero")
+"""What the physics rows step with: uniform random actions in [-1, 1] (as the random start-up
+steps do; the default), or a zero action. MJX's constraint solver iterates until it converges,
+so a step's cost depends on the state: at a zero action cartpole_swingup's pole hangs still and
+steps about 3x faster than cartpole_balance's falling one (experiments/physics_state_cost)."""
+
+
+def physics_program(
+  task: str, num_envs: int, steps: int, bare: bool = False, actions: str = "random"
+) -> Program:
+  """Steps ``num_envs`` envs of ``task`` ``steps`` times in one ``lax.scan``: tapjax's env (it
+  also draws a fresh reset state every step), or if ``bare`` the task's own ``step``. The actions
+  (``PHYSICS_ACTIONS``) are uniform in [-1, 1], drawn per step from one fixed key (the same
+  actions for every task of the same action size), or zero. Its helper is the batched reset
+  that makes the start state."""
   import jax
   import jax.numpy as jnp
 
   from tapjax.envs import jit, load_task, make_env
 
+  if actions not in PHYSICS_ACTIONS:
+    raise TapjaxError(
+      f"physics actions must be one of {', '.join(PHYSICS_ACTIONS)}, got {actions!r}"
+    )
   env = make_env(task)
   keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
-  action = jnp.zeros((num_envs, env.action_dim))
+  shape = (num_envs, env.action_dim)
+  action_key = jax.random.PRNGKey(1)
   if bare:
     inner = load_task(task)
     step_fn, reset = jax.vmap(inner.step), jax.vmap(inner.reset)
   else:
     step_fn, reset = (lambda s, a: jax.vmap(env.step)(s, a)[0]), jax.vmap(env.reset)
 
-  def body(s, _):
+  def body(s, t):
+    if actions == "zero":
+      action = jnp.zeros(shape)
+    else:
+      action = jax.random.uniform(jax.random.fold_in(action_key, t), shape, minval=-1.0, maxval=1.0)
     return step_fn(s, action), None
 
-  run = jit(task, lambda s: jax.lax.scan(body, s, None, length=steps)[0])
+  run = jit(task, lambda s: jax.lax.scan(body, s, jnp.arange(steps))[0])
 
   def setup(executables):
     run_exe, reset_exe = executables
@@ -375,9 +397,11 @@ def physics_program(task: str, num_envs: int, steps: int, bare: bool = False) ->
   )
 
 
-def _physics_call(task: str, num_envs: int, steps: int, bare: bool = False) -> Any:
+def _physics_call(
+  task: str, num_envs: int, steps: int, bare: bool = False, actions: str = "random"
+) -> Any:
   """``physics_program``'s blocking call, compiled and called once here."""
-  p = physics_program(task, num_envs, steps, bare)
+  p = physics_program(task, num_envs, steps, bare, actions)
   call = p.setup([lower().compile() for lower in p.lowers])
   call()
   return call
@@ -400,7 +424,7 @@ def physics(
 
 
 def suite_physics(
-  tasks: list[str], num_envs: int = 10, steps: int = 200, reps: int = 3
+  tasks: list[str], num_envs: int = 10, steps: int = 200, reps: int = 3, actions: str = "random"
 ) -> list[dict[str, Any]]:
   """Env steps/s of each of ``tasks`` (tapjax's own ports) beside Playground's port of it, with
   ``num_envs`` envs through tapjax's env (fresh reset draws included), interleaved: after
@@ -412,9 +436,9 @@ def suite_physics(
   rows = []
   for task in tasks:
     theirs = PLAYGROUND_PREFIX + task
-    calls = {"tapjax": _physics_call(task, num_envs, steps)}
+    calls = {"tapjax": _physics_call(task, num_envs, steps, actions=actions)}
     if theirs in TASKS:
-      calls["playground"] = _physics_call(theirs, num_envs, steps)
+      calls["playground"] = _physics_call(theirs, num_envs, steps, actions=actions)
     rates: dict[str, list[float]] = {k: [] for k in calls}
     for _ in range(reps):
       for name, call in calls.items():
@@ -475,7 +499,7 @@ def _suites_main(args: argparse.Namespace, argv: list[str] | None) -> dict[str, 
       f"{' and '.join(existing)} already exist; pass --overwrite to replace them, or another --out"
     )
   t0 = time.perf_counter()
-  rows = suite_physics(args.suites or ours, 10, args.physics_steps, reps=3)
+  rows = suite_physics(args.suites or ours, 10, args.physics_steps, 3, args.physics_actions)
   command = "tapjax bench " + " ".join(argv if argv is not None else sys.argv[1:])
   machine = f"{platform.processor() or platform.machine()}, {jax.default_backend()}, " + (
     f"{len(__import__('os').sched_getaffinity(0))} cores"
@@ -484,10 +508,12 @@ def _suites_main(args: argparse.Namespace, argv: list[str] | None) -> dict[str, 
   result |= {"rows": rows, "wall_s": time.perf_counter() - t0}
   header = (
     f"# tapjax bench --suites: physics env-steps/s, 10 envs, tapjax's env (a fresh reset draw "
-    f"every step)\n\n`{command}` on {machine}, {result['date']}, {result['wall_s']:.0f} s. Each "
+    f"every step), {args.physics_actions} actions\n\n`{command}` on {machine}, {result['date']}, "
+    f"{result['wall_s']:.0f} s. Each "
     "cell: median (min-max) of 3 timed calls of a 10-env x "
     f"{args.physics_steps}-step scan, ours and Playground's interleaved; the ratio is the "
-    "median (min-max) of the 3 within-round ratios."
+    "median (min-max) of the 3 within-round ratios. Both ports step with the same actions, "
+    "from their own reset states."
   )
   outputs[0].parent.mkdir(parents=True, exist_ok=True)
   outputs[0].write_text(json.dumps(result, indent=2) + "\n")
@@ -853,7 +879,10 @@ def _table(result: dict[str, Any]) -> str:
     "every round of each section, so the machine's drift during the run: " + _gemm_line(r) + ".",
   ]
   if r.get("physics"):
-    lines += ["", "| physics only | envs | env steps/s | compile s |", "|---|---:|---:|---:|"]
+    # Results written before the option existed stepped with zero actions.
+    actions = r.get("physics_actions", "zero")
+    lines += ["", f"| physics only ({actions} actions) | envs | env steps/s | compile s |"]
+    lines.append("|---|---:|---:|---:|")
     for p in r["physics"]:
       for key, what in _PHYSICS_ROWS:
         if key in p:
@@ -1049,6 +1078,13 @@ def _parser() -> argparse.ArgumentParser:
   parser.add_argument("--updates", type=int, default=20, help="updates per timed update call")
   parser.add_argument("--physics-steps", type=int, default=200, help="env steps per timed call")
   parser.add_argument(
+    "--physics-actions",
+    metavar="{" + ",".join(PHYSICS_ACTIONS) + "}",
+    default="random",
+    help="the physics rows' actions: uniform in [-1, 1] (default) or zero; a step's cost "
+    "depends on the state MJX's solver meets (experiments/physics_state_cost)",
+  )
+  parser.add_argument(
     "--out",
     default="runs/bench",
     help="writes OUT/TASK.json and OUT/TASK.md (the committed ones: --out benchmarks --overwrite)",
@@ -1117,6 +1153,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
       raise TapjaxError(f"--{flag.replace('_', '-')} {getattr(args, flag)}: must be at least 1")
   if any(n < 1 for n in args.seeds):
     raise TapjaxError(f"--seeds {' '.join(map(str, args.seeds))}: must be positive integers")
+  if args.physics_actions not in PHYSICS_ACTIONS:
+    raise TapjaxError(
+      f"--physics-actions {args.physics_actions}: must be one of {', '.join(PHYSICS_ACTIONS)}"
+    )
   if args.scaling_seeds < 0:
     raise TapjaxError(f"--scaling-seeds {args.scaling_seeds}: must be 0 (no scaling rows) or more")
   args.e2e_specs = [_run_spec(s, "--e2e") for s in args.e2e]
@@ -1219,6 +1259,7 @@ def _header(args: argparse.Namespace, argv: list[str] | None) -> dict[str, Any]:
       spec.obs_dim, spec.action_dim, base.compact_replay
     ),
     "compile_threads": args.compile_threads,
+    "physics_actions": args.physics_actions,
     "rounds": {"physics": args.rounds, "updates": args.rounds, "end_to_end": args.e2e_rounds},
     "ratios": [],
   }
@@ -1230,7 +1271,9 @@ def _in_process_rows(args, rows, result, gemm) -> None:
   # This process's rows, physics and update only: all compiled first, together.
   with _section(result, "compile"):
     physics_programs = {
-      f"physics {n} {bare}": physics_program(args.task, n, args.physics_steps, bare)
+      f"physics {n} {bare}": physics_program(
+        args.task, n, args.physics_steps, bare, args.physics_actions
+      )
       for n, bare in rows["physics"]
     }
     update_programs, flops, priors = {}, {}, {}

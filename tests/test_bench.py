@@ -10,6 +10,7 @@ from tapjax.bench import (
   bench_prior,
   main,
   parse_args,
+  physics_program,
   plan,
   ratio_cell,
   ratio_of_rounds,
@@ -17,6 +18,7 @@ from tapjax.bench import (
   update_flops,
 )
 from tapjax.config import TrainConfig, resolve
+from tapjax.errors import TapjaxError
 from tapjax.trainer import make_trainer
 
 H = 64  # widths (64, 64) at cartpole sizes (obs 5, action 1)
@@ -117,6 +119,20 @@ def test_default_is_the_headline_rows_and_full_adds_the_rest():
   assert plan(parse_args(["--task", "cartpole_balance", "--scaling-seeds", "2"]))["scaling"]
 
 
+def test_physics_rows_step_with_random_or_zero_actions():
+  """The physics rows' actions: uniform random (the default), the same on every call, or zero;
+  they reach the physics (the cart ends elsewhere); another name is a one-line error."""
+  ends = {}
+  for actions in ("random", "random", "zero"):
+    program = physics_program("cartpole_balance", 2, 3, bare=True, actions=actions)
+    call = program.setup([lower().compile() for lower in program.lowers])
+    ends.setdefault(actions, []).append(np.asarray(call().pipeline_state.qpos))
+  np.testing.assert_array_equal(*ends["random"])
+  assert np.abs(ends["random"][0][:, 0] - ends["zero"][0][:, 0]).min() > 1e-4
+  with pytest.raises(TapjaxError, match=r"^physics actions must be one of random, zero, got 'x'$"):
+    physics_program("cartpole_balance", 2, 3, actions="x")
+
+
 @pytest.mark.slow
 def test_bench_smoke_writes_json_and_table(tmp_path):
   flags = ["--task", "cartpole_balance", "--seeds", "1", "--shapings", "base", "--rounds", "2"]
@@ -152,6 +168,7 @@ def test_bench_smoke_writes_json_and_table(tmp_path):
   table = (tmp_path / "cartpole_balance.md").read_text()
   assert "| td3 base | float32 | 1 |" in table and "| td3 base | bfloat16 | 1 |" in table
   assert "Interleaved rounds (physics 2, updates 2, end to end 2)" in table
+  assert result["physics_actions"] == "random" and "| physics only (random actions) |" in table
   lo, hi = result["gemm_range"]["float32"]
   assert f"float32 inputs {lo:.0f}-{hi:.0f} GFLOP/s" in table
   assert "| ratio, update only | median of per-round ratios (min-max) |" in table
@@ -229,6 +246,7 @@ def test_bench_bad_flags_are_one_line_errors(capsys):
     (["--e2e", "td3:base"], "--e2e td3:base: expected ALGO:SHAPING:SEEDS"),
     (["--memory", "td3:nope:10"], "--memory td3:nope:10: expected ALGO:SHAPING:SEEDS"),
     (["--compile-threads", "0"], "--compile-threads 0: must be at least 1"),
+    (["--physics-actions", "still"], "--physics-actions still: must be one of random, zero"),
   ]:
     with pytest.raises(SystemExit) as e:
       cli_main(["bench", "--task", "cartpole_balance", *flags])
