@@ -73,12 +73,18 @@ def main() -> None:
     from tapjax.envs import load_task
     from tapjax.ports import metaworld_reach
 
-    calls = {t: _physics_call(t, 10, 200) for t in ("metaworld_reach", "cartpole_balance")}
+    # Zero actions, as speed.csv was measured (2026-12-24) before bench's physics rows moved to
+    # random ones (experiments/physics_state_cost): a zero action moves the mocap nowhere.
+    calls = {
+      t: _physics_call(t, 10, 200, actions="zero") for t in ("metaworld_reach", "cartpole_balance")
+    }
     coarse = metaworld_reach.GRIPPER_HULL_VERTICES
     metaworld_reach.GRIPPER_HULL_VERTICES = -1  # MuJoCo's default: no limit
     load_task.cache_clear()
     try:
-      calls["metaworld_reach (full gripper hull)"] = _physics_call("metaworld_reach", 10, 200)
+      calls["metaworld_reach (full gripper hull)"] = _physics_call(
+        "metaworld_reach", 10, 200, actions="zero"
+      )
     finally:
       metaworld_reach.GRIPPER_HULL_VERTICES = coarse
       load_task.cache_clear()
