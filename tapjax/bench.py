@@ -408,17 +408,21 @@ def _physics_call(
 
 
 def physics(
-  task: str, num_envs: int, steps: int = 200, reps: int = 3, bare: bool = True
+  task: str,
+  num_envs: int,
+  steps: int = 200,
+  reps: int = 3,
+  bare: bool = True,
+  actions: str = "random",
 ) -> dict[str, float]:
   """Env steps/s of ``num_envs`` envs stepped ``steps`` times under one jit: tapjax's env and,
   if ``bare``, the task's own bare step (no fresh reset draw; its compile costs about a minute
   at humanoid sizes). Each the median of ``reps`` calls, one row after the other (``tapjax
-  bench`` interleaves them instead)."""
-  result = {
-    "tapjax_env": num_envs * steps / _median_time(_physics_call(task, num_envs, steps), reps)[1]
-  }
+  bench`` interleaves them instead), at ``actions`` (``PHYSICS_ACTIONS``)."""
+  call = _physics_call(task, num_envs, steps, actions=actions)
+  result = {"tapjax_env": num_envs * steps / _median_time(call, reps)[1]}
   if bare:
-    call = _physics_call(task, num_envs, steps, bare=True)
+    call = _physics_call(task, num_envs, steps, True, actions)
     result["bare_step"] = num_envs * steps / _median_time(call, reps)[1]
   return result
 

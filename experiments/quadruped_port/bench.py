@@ -31,7 +31,7 @@ def main() -> None:
     for task in TASKS:
       t0 = time.perf_counter()
       bare = task == "quadruped_walk" and round_ == 1
-      result = physics(task, num_envs=10, steps=100, reps=3, bare=bare)
+      result = physics(task, num_envs=10, steps=100, reps=3, bare=bare, actions="zero")
       rates = {k: f"{v:.0f}" for k, v in result.items()}
       row = {"round": round_, "task": task, "envs": 10, **rates}
       row["wall_s"] = f"{time.perf_counter() - t0:.0f}"
