@@ -35,23 +35,24 @@ TASKS = (
 ENVS, STEPS, ROUNDS = 10, 200, 3
 
 
-def timed(call) -> float:
-  t0 = time.perf_counter()
-  call()
-  return ENVS * STEPS / (time.perf_counter() - t0)
+def interleaved(calls: dict) -> dict:
+  """Env-steps/s of each call over ``ROUNDS`` rounds of all of them: {key: [rate per round]}."""
+  rates = {k: [] for k in calls}
+  for _ in range(ROUNDS):
+    for k, call in calls.items():
+      t0 = time.perf_counter()
+      call()
+      rates[k].append(ENVS * STEPS / (time.perf_counter() - t0))
+  return rates
 
 
 def physics_rows() -> list[dict]:
   from tapjax.bench import PHYSICS_ACTIONS, _physics_call
 
   calls = {(t, a): _physics_call(t, ENVS, STEPS, actions=a) for t in TASKS for a in PHYSICS_ACTIONS}
-  rates = {k: [] for k in calls}
-  for _ in range(ROUNDS):
-    for k, call in calls.items():
-      rates[k].append(timed(call))
   return [
     {"task": t, "actions": a, "median": np.median(r), "min": min(r), "max": max(r)}
-    for (t, a), r in rates.items()
+    for (t, a), r in interleaved(calls).items()
   ]
 
 
@@ -82,13 +83,9 @@ def solver_rows() -> list[dict]:
     for start, d in (("hanging", hanging), ("upright", upright)):
       jax.block_until_ready(f(d))
       calls[(name, start)] = lambda f=f, d=d: jax.block_until_ready(f(d))
-  rates = {k: [] for k in calls}
-  for _ in range(ROUNDS):
-    for k, call in calls.items():
-      rates[k].append(timed(call))
   return [
     {"solver": s, "start": st, "median": np.median(r), "min": min(r), "max": max(r)}
-    for (s, st), r in rates.items()
+    for (s, st), r in interleaved(calls).items()
   ]
 
 
