@@ -346,7 +346,7 @@ PHYSICS_ACTIONS = ("random", "zero")
 """What the physics rows step with: uniform random actions in [-1, 1] (as the random start-up
 steps do; the default), or a zero action. MJX's constraint solver iterates until it converges,
 so a step's cost depends on the state: at a zero action cartpole_swingup's pole hangs still and
-steps about 3x faster than cartpole_balance's falling one (experiments/physics_state_cost)."""
+steps 2-3x faster than cartpole_balance's falling one (experiments/physics_state_cost)."""
 
 
 def physics_program(
