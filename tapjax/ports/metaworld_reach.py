@@ -30,8 +30,9 @@ experiments/metaworld_reach/PORT_NOTES.md. What matches Meta-World, and how:
   the gripper pushing the object; with margin 0 the trajectory parts once the gripper touches
   the object (contacts are chaotic), and that is the one physical change MJX forces besides the
   prism. One change is for speed: the gripper mesh's collision hull (its pair with the back wall,
-  which the arm can reach) has 128 of its 883 vertices (MuJoCo's ``maxhullvert``), within 1.2 mm
-  of the full hull in every direction; with the full hull that pair was half of a physics step.
+  which the arm can reach) has 128 of its 883 vertices (MuJoCo's ``maxhullvert``), within 1.03 mm
+  of the full hull in every direction (the test bounds it by 1.2 mm); with the full hull that pair
+  was half of a physics step.
 - Action (4, [-1, 1]): ``set_xyz_action``: mocap += clip(a[:3], -1, 1) * 0.01, clipped to the
   mocap box (-0.5, 0.4, 0.05)..(0.5, 1, 0.5), mocap quat (1, 0, 1, 0); ctrl = (a[3], -a[3]) on the
   two finger position actuators (clamped to ctrlrange by MJX as by MuJoCo).
