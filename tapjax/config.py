@@ -239,8 +239,8 @@ def read_saved(data: dict[str, Any]) -> dict[str, Any]:
 def resolve(config: TrainConfig) -> TrainConfig:
   """Fills the fields whose default depends on the algorithm (``policy_freq=0``) or the task
   (``episode_length=0``, ``v_max=None`` and ``v_min=None``; an unknown task is a one-line error
-  here). Called once, where a config
-  enters (``run``, the CLI, ``bench``); ``make_trainer`` takes the result."""
+  here). Called once, where a config enters (``run``, the CLI, ``bench``); ``make_trainer``
+  takes the result."""
   fills = {}
   if config.policy_freq == 0 and config.algo in DEFAULT_POLICY_FREQ:
     fills["policy_freq"] = DEFAULT_POLICY_FREQ[config.algo]
