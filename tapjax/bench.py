@@ -432,9 +432,9 @@ def suite_physics(
 ) -> list[dict[str, Any]]:
   """Env steps/s of each of ``tasks`` (tapjax's own ports) beside Playground's port of it, with
   ``num_envs`` envs through tapjax's env (fresh reset draws included), interleaved: after
-  both compile, ``reps`` rounds of (ours, Playground's), so a drift of the machine's speed
-  moves both alike. Each row: the median and range of each, and their ratio (ours /
-  Playground's) as the median and range of the ratios within a round."""
+  both compile, ``reps`` rounds of both (``time_rounds``: the order rotated each round), so a
+  drift of the machine's speed moves both alike. Each row: the median and range of each, and
+  their ratio (ours / Playground's) as the median and range of the ratios within a round."""
   from tapjax.envs import PLAYGROUND_PREFIX, TASKS
 
   rows = []
@@ -443,18 +443,12 @@ def suite_physics(
     calls = {"tapjax": _physics_call(task, num_envs, steps, actions=actions)}
     if theirs in TASKS:
       calls["playground"] = _physics_call(theirs, num_envs, steps, actions=actions)
-    rates: dict[str, list[float]] = {k: [] for k in calls}
-    for _ in range(reps):
-      for name, call in calls.items():
-        t0 = time.perf_counter()
-        call()
-        rates[name].append(num_envs * steps / (time.perf_counter() - t0))
+    rates = {k: [num_envs * steps / t for t in ts] for k, ts in time_rounds(calls, reps).items()}
     row: dict[str, Any] = {"task": task, "envs": num_envs, "steps": steps, "reps": reps}
-    for name, r in rates.items():
-      row[name] = {"median": float(np.median(r)), "min": min(r), "max": max(r)}
+    row |= {name: spread(r) for name, r in rates.items()}
     if "playground" in rates:
       ratios = [a / b for a, b in zip(rates["tapjax"], rates["playground"], strict=True)]
-      row["ratio"] = {"median": float(np.median(ratios)), "min": min(ratios), "max": max(ratios)}
+      row["ratio"] = spread(ratios)
     rows.append(row)
     print(json.dumps(row), flush=True)
   return rows

@@ -16,12 +16,9 @@ Two measurements, each interleaved over rounds so that the machine's drift moves
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
 
 HERE = Path(__file__).parent
 TASKS = (
@@ -36,24 +33,20 @@ ENVS, STEPS, ROUNDS = 10, 200, 3
 
 
 def interleaved(calls: dict) -> dict:
-  """Env-steps/s of each call over ``ROUNDS`` rounds of all of them: {key: [rate per round]}."""
-  rates = {k: [] for k in calls}
-  for _ in range(ROUNDS):
-    for k, call in calls.items():
-      t0 = time.perf_counter()
-      call()
-      rates[k].append(ENVS * STEPS / (time.perf_counter() - t0))
-  return rates
+  """Median, min and max env-steps/s of each call over ``ROUNDS`` interleaved rounds
+  (``bench.time_rounds``: every round calls each once, the order rotated by one each round)."""
+  from tapjax.bench import spread, time_rounds
+
+  return {
+    k: spread([ENVS * STEPS / t for t in times]) for k, times in time_rounds(calls, ROUNDS).items()
+  }
 
 
 def physics_rows() -> list[dict]:
   from tapjax.bench import PHYSICS_ACTIONS, _physics_call
 
   calls = {(t, a): _physics_call(t, ENVS, STEPS, actions=a) for t in TASKS for a in PHYSICS_ACTIONS}
-  return [
-    {"task": t, "actions": a, "median": np.median(r), "min": min(r), "max": max(r)}
-    for (t, a), r in interleaved(calls).items()
-  ]
+  return [{"task": t, "actions": a, **r} for (t, a), r in interleaved(calls).items()]
 
 
 def solver_rows() -> list[dict]:
@@ -83,18 +76,15 @@ def solver_rows() -> list[dict]:
     for start, d in (("hanging", hanging), ("upright", upright)):
       jax.block_until_ready(f(d))
       calls[(name, start)] = lambda f=f, d=d: jax.block_until_ready(f(d))
-  return [
-    {"solver": s, "start": st, "median": np.median(r), "min": min(r), "max": max(r)}
-    for (s, st), r in interleaved(calls).items()
-  ]
+  return [{"solver": s, "start": st, **r} for (s, st), r in interleaved(calls).items()]
 
 
 def write(path: Path, rows: list[dict]) -> None:
-  with path.open("w", newline="") as f:
-    w = csv.DictWriter(f, fieldnames=list(rows[0]))
-    w.writeheader()
-    for r in rows:
-      w.writerow({k: (f"{v:.0f}" if isinstance(v, float) else v) for k, v in r.items()})
+  from tapjax.rundir import write_csv
+
+  write_csv(
+    path, [{k: f"{v:.0f}" if isinstance(v, float) else v for k, v in r.items()} for r in rows]
+  )
   print(path.read_text())
 
 
