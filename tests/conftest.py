@@ -66,6 +66,11 @@ def hp(config: TrainConfig):
   return sweep.hparams_of(config)
 
 
+# Every test of ``tiny_compiled`` is in this xdist group, so that one worker compiles its programs,
+# and runs it with 1 or 4 members: each member count is a program of its own (~45 s to compile).
+TINY_GROUP = pytest.mark.xdist_group("tiny")
+
+
 @pytest.fixture(scope="session")
 def tiny_compiled():
   from tapjax.train import compile_trainer, make_trainer

@@ -10,9 +10,9 @@ from tapjax import checkpoint
 from tapjax.errors import TapjaxError
 from tapjax.train import advance
 
-from .conftest import TINY
+from .conftest import TINY, TINY_GROUP
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, TINY_GROUP]
 
 
 def _leaves_equal(a, b):
@@ -22,7 +22,7 @@ def _leaves_equal(a, b):
 
 
 def test_resume_from_checkpoint_matches_uninterrupted(tiny_compiled, tmp_path):
-  seeds = np.array([0, 1], np.int32)
+  seeds = np.arange(4, dtype=np.int32)
   ref = tiny_compiled.init(seeds)
   for k in range(4):
     ref, _ = advance(tiny_compiled, TINY, ref, k * TINY.chunk_steps)
@@ -48,7 +48,7 @@ def test_missing_and_mismatched_checkpoints_are_clear_errors(tiny_compiled, tmp_
   checkpoint.save(Path("ckpt"), 20, like)
   restored, step = checkpoint.restore_latest(Path("ckpt"), like)
   assert step == 20 and _leaves_equal(restored, like)
-  other = tiny_compiled.init(np.array([0, 1], np.int32))  # 2 seeds: every shape differs
+  other = tiny_compiled.init(np.arange(4, dtype=np.int32))  # 4 seeds: every shape differs
   with pytest.raises(TapjaxError, match="does not match this run"):
     checkpoint.restore(Path("ckpt"), 20, other)
 

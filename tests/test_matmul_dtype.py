@@ -11,7 +11,7 @@ import pytest
 
 from tapjax.networks import MLP, make_networks
 
-from .conftest import tiny
+from .conftest import TINY_GROUP, tiny
 from .helpers import max_abs_diff, member
 
 pytestmark = pytest.mark.xdist_group("matmul_dtype")
@@ -153,6 +153,7 @@ def _train(compiled, config, seeds, chunks=3):
 
 
 @pytest.mark.slow
+@TINY_GROUP  # its float32 arm runs tiny_compiled
 def test_bf16_seed_inside_vmapped_run_matches_seed_alone_and_differs_from_float32(
   tiny_compiled,
 ):

@@ -10,7 +10,7 @@ from tapjax import checkpoint
 from tapjax.errors import TapjaxError
 from tapjax.train import Logger, run
 
-from .conftest import tiny
+from .conftest import TINY_GROUP, tiny
 
 pytestmark = pytest.mark.slow
 
@@ -43,6 +43,7 @@ def test_nonfinite_params_stop_the_run_and_keep_the_last_good_checkpoint(tmp_pat
   assert len(message.splitlines()) == 1
 
 
+@TINY_GROUP
 def test_no_space_left_while_checkpointing_is_one_line_and_keeps_the_old_one(
   tiny_compiled, tmp_path, monkeypatch
 ):

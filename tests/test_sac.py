@@ -135,13 +135,23 @@ def test_sac_refuses_a_delayed_actor():
     validate(tiny(algo="sac", policy_freq=2))
 
 
-@pytest.mark.slow
-def test_tiny_sac_tap_self_run_through_the_trainer():
-  from tapjax.trainer import LOOP_METRICS, advance, compile_trainer, make_trainer
+@pytest.fixture(scope="module")
+def sac_trainer():
+  """The tiny SAC TAP-Self config and its trainer, compiled once for the two tests below (in
+  one xdist group, so one worker compiles it)."""
+  from tapjax.trainer import compile_trainer, make_trainer
 
   config = tiny(algo="sac", shaping="tap-self", hidden=(16, 16))
   validate(config)
-  compiled = compile_trainer(make_trainer(config))
+  return config, compile_trainer(make_trainer(config))
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("sac")
+def test_tiny_sac_tap_self_run_through_the_trainer(sac_trainer):
+  from tapjax.trainer import LOOP_METRICS, advance
+
+  config, compiled = sac_trainer
   states = compiled.init(np.asarray([0, 1], np.int32))
   metrics = []
   for k in range(3):
@@ -158,15 +168,15 @@ def test_tiny_sac_tap_self_run_through_the_trainer():
 
 
 @pytest.mark.slow
-def test_seed_inside_a_sac_batch_matches_it_trained_alone():
+@pytest.mark.xdist_group("sac")
+def test_seed_inside_a_sac_batch_matches_it_trained_alone(sac_trainer):
   """Seed 1 of a 2-seed SAC TAP-Self run equals seed 1 trained alone (1 collect + 2 train
   chunks), to 1e-5 over every leaf of the train state, as test_trainer checks for TD3."""
-  from tapjax.trainer import advance, compile_trainer, make_trainer
+  from tapjax.trainer import advance
 
   from .helpers import max_abs_diff, member
 
-  config = tiny(algo="sac", shaping="tap-self", hidden=(16, 16))
-  compiled = compile_trainer(make_trainer(config))
+  config, compiled = sac_trainer
   finals = []
   for seeds in ([0, 1], [1]):
     states = compiled.init(np.asarray(seeds, np.int32))

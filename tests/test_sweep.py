@@ -10,7 +10,7 @@ import pytest
 from tapjax import sweep
 from tapjax.errors import TapjaxError
 
-from .conftest import TINY, tiny
+from .conftest import TINY, TINY_GROUP, tiny
 from .helpers import eval_rows, max_abs_diff, member, tiny_flags
 
 TINY_FLAGS = tiny_flags(seeds=2)
@@ -46,6 +46,7 @@ def test_grid_is_the_product_point_major():
 
 
 @pytest.mark.slow
+@TINY_GROUP
 def test_each_member_matches_its_point_trained_alone(tiny_compiled):
   """Member g of a 2 x 2 grid (4 members, one jitted call) equals point g's config trained
   alone with the same seed: the sweepable fields are traced scalars in both, so both run one

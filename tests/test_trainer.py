@@ -5,8 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from .conftest import TINY
+from .conftest import TINY, TINY_GROUP
 from .helpers import max_abs_diff, member
+
+pytestmark = TINY_GROUP
 
 
 def _train(compiled, seeds, chunks=3):
@@ -50,7 +52,7 @@ def test_same_seed_twice_is_identical(tiny_compiled):
 def test_second_chunk_does_not_recompile(tiny_compiled):
   from tapjax.train import advance
 
-  states, _ = _train(tiny_compiled, [0, 1])  # compiles collect and train for 2 seeds
+  states, _ = _train(tiny_compiled, [0, 1, 2, 3])  # compiles collect and train for 4 seeds
   sizes = (tiny_compiled.train_chunk._cache_size(), tiny_compiled.collect_chunk._cache_size())
   for k in range(3):
     states, _ = advance(tiny_compiled, TINY, states, TINY.start_steps + k * TINY.chunk_steps)
@@ -84,8 +86,8 @@ def test_compact_replay_trains_exactly_as_the_two_array_layout(tiny_compiled):
 
   assert TINY.compact_replay
   full = compile_trainer(make_trainer(dataclasses.replace(TINY, compact_replay=False)))
-  a, _ = _train(tiny_compiled, [0, 1], chunks=4)
-  b, _ = _train(full, [0, 1], chunks=4)
+  a, _ = _train(tiny_compiled, [0, 1, 2, 3], chunks=4)
+  b, _ = _train(full, [0, 1, 2, 3], chunks=4)
   assert isinstance(a.replay, replay.CompactReplayState)
   assert isinstance(b.replay, replay.ReplayState)
   assert max_abs_diff((a.agent, a.env, a.key), (b.agent, b.env, b.key)) == 0.0
