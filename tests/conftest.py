@@ -66,9 +66,12 @@ def hp(config: TrainConfig):
   return sweep.hparams_of(config)
 
 
-# Every test of ``tiny_compiled`` is in this xdist group, so that one worker compiles its programs,
-# and runs it with 1 or 4 members: each member count is a program of its own (~45 s to compile).
+# The tests that train the tiny config (any traced hyperparameters) share two xdist groups, so that
+# one worker compiles each of its programs: each member count is a program of its own (~45 s to
+# compile), and `tapjax train`'s programs are the jitted ones (the worker's persistent cache serves
+# them). TINY_GROUP: 1 or 4 members (``tiny_compiled``'s tests, 2 x 2 sweeps); PAIR_GROUP: 2.
 TINY_GROUP = pytest.mark.xdist_group("tiny")
+PAIR_GROUP = pytest.mark.xdist_group("tiny-2-members")
 
 
 @pytest.fixture(scope="session")

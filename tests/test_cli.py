@@ -8,9 +8,10 @@ import pytest
 
 from tapjax.cli import main
 
+from .conftest import PAIR_GROUP
 from .helpers import eval_rows, tiny_flags
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, PAIR_GROUP]
 
 TINY_FLAGS = tiny_flags(seeds=2)
 

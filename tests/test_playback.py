@@ -12,11 +12,11 @@ from tapjax.errors import TapjaxError
 from tapjax.shaping import priors
 from tapjax.train import run
 
-from .conftest import tiny
+from .conftest import PAIR_GROUP, tiny
 
 # Its fixture trains the same tiny 2-seed run as test_priors.py's: one xdist group, one worker,
 # so the second compile is read from that worker's compilation cache.
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("priors")]
+pytestmark = [pytest.mark.slow, PAIR_GROUP]
 
 
 @pytest.fixture(scope="module")

@@ -15,10 +15,10 @@ from tapjax.rundir import POTENTIALS as POTENTIALS_DIR
 from tapjax.shaping import load_prior
 from tapjax.train import make_trainer, run
 
-from .conftest import tiny
+from .conftest import PAIR_GROUP, tiny
 
 # One xdist worker runs the whole module: its module fixture trains a run.
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("priors")]
+pytestmark = [pytest.mark.slow, PAIR_GROUP]
 
 
 def _equal(a, b):

@@ -26,6 +26,7 @@ class _Seen(Logger):
     self.evaluations.append((step, returns.shape))
 
 
+@TINY_GROUP
 def test_nonfinite_params_stop_the_run_and_keep_the_last_good_checkpoint(tmp_path):
   # Adam moves every weight by ~lr in its first update: 1e30 overflows float32 in the next pass.
   out = tmp_path / "run"

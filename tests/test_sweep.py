@@ -67,6 +67,7 @@ def test_each_member_matches_its_point_trained_alone(tiny_compiled):
 
 
 @pytest.mark.slow
+@TINY_GROUP  # 2 seeds x 2 points: tiny_compiled's 4-member programs
 def test_sweep_run_writes_one_run_dir_per_point_and_resumes(tmp_path, capsys):
   from tapjax.cli import main
 
