@@ -6,7 +6,9 @@ Each row is one compiled call that runs 10 envs for 100 steps in one ``lax.scan`
 action (the humanoid falls from its initial pose and lies on the floor, so contacts are active
 in most steps), after a first (compiling) call. This shared machine's speed drifts by tens of
 percent within minutes, so the calls are interleaved: ``ROUNDS`` rounds of one call of each
-row, and each row's median (and range) over the rounds is reported. Rows:
+row, the order rotated by one each round (``tapjax.bench.time_rounds``), and each row's median
+(and range) over the rounds is reported. The committed humanoid_speed.csv was timed before the
+rotation, in one fixed order every round. Rows:
 
 - ``tapjax_env``: ``jit(vmap(make_env("humanoid_walk").step))``, the trainer's step (a fresh
   reset is drawn at every step and selected where an episode ends);
@@ -44,9 +46,9 @@ jax.config.update("jax_compilation_cache_dir", str(ROOT / ".jax_cache" / "humano
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
+from tapjax import bench  # noqa: E402
 from tapjax.envs import make_env  # noqa: E402
 from tapjax.ports import humanoid  # noqa: E402
 from tapjax.ports.base import sync_pos_vel  # noqa: E402
@@ -142,15 +144,10 @@ def main() -> None:
     compiled[name] = call
     rows.append({"round": 0, "row": name, "compile_s": f"{time.perf_counter() - t0:.1f}"})
     print(rows[-1], flush=True)
-  rates = {name: [] for name in compiled}
-  for _ in range(ROUNDS):
-    for name, call in compiled.items():
-      t0 = time.perf_counter()
-      call()
-      rates[name].append(ENVS * STEPS / (time.perf_counter() - t0))
-  for name, r in rates.items():
-    row = {"round": f"median of {ROUNDS}", "row": name, "steps_per_s": f"{np.median(r):.1f}"}
-    row["min"], row["max"] = f"{min(r):.1f}", f"{max(r):.1f}"
+  for name, seconds in bench.time_rounds(compiled, ROUNDS).items():
+    rate = bench.spread([ENVS * STEPS / t for t in seconds])
+    row = {"round": f"median of {ROUNDS}", "row": name, "steps_per_s": f"{rate['median']:.1f}"}
+    row["min"], row["max"] = f"{rate['min']:.1f}", f"{rate['max']:.1f}"
     row["load_1min"] = f"{os.getloadavg()[0]:.1f}"  # other jobs on this shared machine
     rows.append(row)
     print(row, flush=True)
