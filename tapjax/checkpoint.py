@@ -263,22 +263,32 @@ def restore(directory: Path, step: int, like: Any, without_buffers: bool = False
       name: ocp.utils.to_shape_dtype_struct(leaf) for name, leaf in named if name in key_of
     }
     read = _check_layout(str(directory), step, stored, expected, without_buffers)
-    abstract = {key_of[n]: expected[n] for n in read}
-    local = jax.process_count() > 1  # read as numpy, placed as ``like``'s below (see save)
-    if local:
-      abstract = {k: np.empty(v.shape, v.dtype) for k, v in abstract.items()}
+    # Read as numpy and placed as ``like``'s leaves below: a multi-process job's arrays are
+    # process-local (see save), and an array is committed only where ``like``'s is.
+    abstract = {key_of[n]: np.empty(expected[n].shape, expected[n].dtype) for n in read}
     restored = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
-    if local:
-      sharding = {key_of[n]: leaf.sharding for n, leaf in named if n in key_of}
-      restored = {k: jax.device_put(v, sharding[k]) for k, v in restored.items()}
   except TapjaxError:
     raise
   except Exception as e:  # orbax raises many types; the user needs one line
     raise DamagedCheckpoint(directory, step, f"cannot restore it: {_first_line(e)}") from e
   finally:
     mngr.close()
-  leaves = [restored[key_of[n]] if n in key_of and key_of[n] in restored else x for n, x in named]
+  leaves = [
+    _placed_like(restored.pop(key_of[n]), x) if n in key_of and key_of[n] in restored else x
+    for n, x in named
+  ]
   return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(like), leaves)
+
+
+def _placed_like(value: np.ndarray, leaf: Any) -> jax.Array:
+  """``value`` placed as ``leaf`` is: on its sharding if it is committed, else uncommitted on
+  the default device (as a fresh train state is), so that a jitted function called with a
+  restored state reuses the program it compiled for fresh ones (a committed argument is
+  another signature: one more compile). ``restore`` drops each numpy leaf once it is placed (on
+  CPU, ``device_put`` shares a 64-byte-aligned numpy array's memory and copies others)."""
+  if isinstance(leaf, jax.Array) and leaf.committed:
+    return jax.device_put(value, leaf.sharding)
+  return jax.device_put(value)
 
 
 def restore_part(directory: Path, step: int, prefix: str, like: Any) -> Any:

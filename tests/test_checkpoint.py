@@ -35,9 +35,14 @@ def test_resume_from_checkpoint_matches_uninterrupted(tiny_compiled, tmp_path):
   fresh = tiny_compiled.init(seeds)
   restored, step = checkpoint.restore_latest(tmp_path / "ckpt", fresh)
   assert step == 2 * TINY.chunk_steps
+  # Placed as the fresh state it was restored into (uncommitted), so the jitted chunk reuses
+  # the program it compiled for ``ref``: a committed argument would be another signature.
+  assert not any(leaf.committed for leaf in jax.tree.leaves(restored))
+  programs = tiny_compiled.train_chunk._cache_size()
   for k in range(2, 4):
     restored, _ = advance(tiny_compiled, TINY, restored, k * TINY.chunk_steps)
   assert _leaves_equal(restored, ref)
+  assert tiny_compiled.train_chunk._cache_size() == programs
 
 
 def test_missing_and_mismatched_checkpoints_are_clear_errors(tiny_compiled, tmp_path, monkeypatch):
