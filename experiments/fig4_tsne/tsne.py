@@ -44,7 +44,7 @@ from matplotlib.figure import Figure
 from openTSNE import TSNE
 from sklearn.neighbors import NearestNeighbors
 
-from tapjax import checkpoint
+from tapjax import checkpoint, stats
 from tapjax.config import TrainConfig, resolve
 from tapjax.playback import restore_train_state
 
@@ -153,6 +153,164 @@ def grid_coverage(
   )
 
 
+def pair_separation(x: dict[int, np.ndarray], k: int) -> np.ndarray:
+  """s[a, b]: Schilling's kNN statistic of runs a and b alone (each run's rows ``x[a]``, the
+  same number per run): the mean fraction of a point's k nearest neighbours, in the union of
+  the two runs' rows, that come from its own run. 0.5: the two runs' data are mixed; 1: apart."""
+  runs = sorted(x)
+  s = np.full((len(runs), len(runs)), np.nan)
+  for i, a in enumerate(runs):
+    for j in range(i + 1, len(runs)):
+      b = runs[j]
+      union = np.concatenate([x[a], x[b]])
+      labels = np.repeat([0, 1], [len(x[a]), len(x[b])])
+      nn = NearestNeighbors(n_neighbors=k + 1).fit(union)
+      neighbours = nn.kneighbors(union, return_distance=False)[:, 1:]
+      s[i, j] = s[j, i] = knn_same_fraction(neighbours, labels).mean()
+  return s
+
+
+def separation_test(s: np.ndarray, seeds: int) -> dict[str, Any]:
+  """Runs as the unit: are a Base run and a TAP-Self run of different seeds further apart than
+  two runs of one method? ``s`` is ``pair_separation`` over 2 x ``seeds`` runs, Base's seeds
+  first. T = (mean s over cross-method pairs of different seeds) - (mean s over same-method pairs
+  of different seeds). Exact p (one-sided, T larger) over the 2^seeds relabelings that swap the
+  two runs of a seed (exchangeable under no effect of the method: they share the seed's initial
+  networks and random-phase actions); same-seed pairs enter neither mean."""
+
+  def t_of(swap: np.ndarray) -> float:
+    method = np.concatenate([swap, 1 - swap])  # run r's method after the relabeling
+    seed = np.tile(np.arange(seeds), 2)
+    i, j = np.triu_indices(2 * seeds, 1)
+    other = seed[i] != seed[j]
+    cross = other & (method[i] != method[j])
+    same = other & (method[i] == method[j])
+    return float(s[i[cross], j[cross]].mean() - s[i[same], j[same]].mean())
+
+  observed = t_of(np.zeros(seeds, int))
+  null = np.array([t_of(np.array([(m >> b) & 1 for b in range(seeds)])) for m in range(2**seeds)])
+  same_seed = np.array([s[i, seeds + i] for i in range(seeds)])
+  return dict(
+    t=observed,
+    p=float(np.mean(null >= observed - 1e-12)),
+    smallest_p=float(np.mean(null >= null.max() - 1e-12)),
+    relabelings=int(2**seeds),
+    cross_mean=observed + float(_same_method_mean(s, seeds)),
+    same_method_mean=float(_same_method_mean(s, seeds)),
+    same_seed=[float(v) for v in same_seed],
+  )
+
+
+def _same_method_mean(s: np.ndarray, seeds: int) -> float:
+  base = s[:seeds, :seeds][np.triu_indices(seeds, 1)]
+  tap = s[seeds:, seeds:][np.triu_indices(seeds, 1)]
+  return float(np.concatenate([base, tap]).mean())
+
+
+def run_level(
+  data: dict[str, dict[str, Any]],
+  start: int,
+  center: np.ndarray,
+  scale: np.ndarray,
+  y: np.ndarray,
+  variant: np.ndarray,
+  seed: np.ndarray,
+  policy: np.ndarray,
+  edges: tuple[np.ndarray, np.ndarray],
+  args: argparse.Namespace,
+  rng: np.random.Generator,
+) -> dict[str, Any]:
+  """The run-level tests registered in README.md ("Runs as the unit"), on policy-phase rows,
+  seed i of Base paired with seed i of TAP-Self. Per run: M1 the mean reward of all its rows;
+  M2 the share of its rows at or below the 10th percentile of all runs' rows pooled; M3 the
+  separation test (``separation_test`` on ``--run-rows`` rows per run in the map's standardised
+  feature space); M4 the cells of the map's grid occupied by ``n`` of its rows in the embedded
+  sample (``n``: the fewest any run has there). Wilcoxon signed-rank on the pairs for M1, M2 and
+  M4; Holm over the four p's. One-sided, in the paper's direction: TAP-Self has the higher
+  reward (M1), less of its data in low reward (M2), is further from Base than runs of one
+  method are from each other (M3), and occupies more cells (M4)."""
+  seeds = len(np.unique(data["base"]["seed"]))
+  phase = {v: data[v]["order"] >= start for v in VARIANTS}
+  reward = {v: data[v]["reward"][phase[v]] for v in VARIANTS}
+  member = {v: data[v]["seed"][phase[v]] for v in VARIANTS}
+  low = float(np.quantile(np.concatenate([reward[v] for v in VARIANTS]), 0.1))
+  per_run = {
+    "M1 mean reward": {
+      v: [reward[v][member[v] == i].mean() for i in range(seeds)] for v in VARIANTS
+    },
+    "M2 share at or below the pooled 10th percentile": {
+      v: [np.mean(reward[v][member[v] == i] <= low) for i in range(seeds)] for v in VARIANTS
+    },
+  }
+  n_cells = min(
+    int(np.sum(policy & (variant == k) & (seed == i))) for k in (0, 1) for i in range(seeds)
+  )
+  feats, cells = {}, {v: [] for v in VARIANTS}
+  for k, v in enumerate(VARIANTS):
+    d = data[v]
+    for i in range(seeds):
+      idx = np.flatnonzero((d["seed"] == i) & phase[v])
+      idx = np.sort(rng.choice(idx, size=min(args.run_rows, len(idx)), replace=False))
+      x = np.concatenate([d["obs"][idx], d["action"][idx], d["reward"][idx, None]], axis=1)
+      feats[k * seeds + i] = (x.astype(np.float64) - center) / scale
+      pts = y[np.flatnonzero(policy & (variant == k) & (seed == i))]
+      pts = pts[rng.choice(len(pts), size=n_cells, replace=False)]
+      cells[v].append(int(np.sum(np.histogram2d(*pts.T, bins=edges)[0] > 0)))
+  per_run["M4 grid cells occupied"] = cells
+  n_run = min(len(x) for x in feats.values())
+  out: dict[str, Any] = dict(
+    seeds=seeds,
+    low_reward=low,
+    rows_per_run_m3=n_run,
+    rows_per_run_m4=n_cells,
+    smallest_p_wilcoxon=stats.smallest_p(seeds, alternative="greater"),
+  )
+  for name, values in per_run.items():
+    base, tap = (np.asarray(values[v], float) for v in VARIANTS)
+    lower = name.startswith("M2")  # the paper's direction: TAP-Self lower
+    a, b = (tap, base) if lower else (base, tap)  # b larger is the claimed direction
+    out[name] = dict(
+      base=base.tolist(),
+      tap_self=tap.tolist(),
+      claimed="TAP-Self lower" if lower else "TAP-Self higher",
+      **stats.difference(base, tap, pair=True),  # TAP-Self - Base
+      p=stats.rank_test(a, b, pair=True, alternative="greater"),
+    )
+  out["M3 separation"] = separation_test(
+    pair_separation({r: x[:n_run] for r, x in feats.items()}, args.k), seeds
+  )
+  names = [n for n in out if n[:2] in ("M1", "M2", "M3", "M4")]
+  for name, adjusted in zip(names, stats.holm([out[n]["p"] for n in names]), strict=True):
+    out[name]["holm_p"] = adjusted
+  return out
+
+
+def print_run_level(task: str, r: dict[str, Any]) -> None:
+  print(
+    f"runs as the unit ({task}, {r['seeds']} seed pairs, policy phase; the smallest one-sided "
+    f"Wilcoxon p is {r['smallest_p_wilcoxon']:.3g}, the separation test's "
+    f"{r['M3 separation']['smallest_p']:.3g}):"
+  )
+  for name in (n for n in r if n[:2] in ("M1", "M2", "M4")):
+    m = r[name]
+    print(
+      f"  {name} ({m['claimed']} claimed): Base mean {np.mean(m['base']):.4g}, TAP-Self "
+      f"{np.mean(m['tap_self']):.4g}; paired TAP-Self - Base {m['diff']:.4g} [95% CI "
+      f"{m['lo']:.4g}, {m['hi']:.4g}], Wilcoxon p {m['p']:.3g}, Holm p {m['holm_p']:.3g}"
+    )
+  m = r["M3 separation"]
+  print(
+    f"  M3 separation: cross-method pairs {m['cross_mean']:.3f}, same-method pairs "
+    f"{m['same_method_mean']:.3f} (T {m['t']:.4f}), exact p {m['p']:.3g} over "
+    f"{m['relabelings']} relabelings, Holm p {m['holm_p']:.3g}; same-seed pairs "
+    f"{np.round(m['same_seed'], 3).tolist()}"
+  )
+  print(
+    f"  (M2's level: reward {r['low_reward']:.4g}; M3: {r['rows_per_run_m3']} rows per run; "
+    f"M4: {r['rows_per_run_m4']} rows per run)"
+  )
+
+
 def plot(task, y, variant, reward, policy, out_path, gridsize, meta):
   """Row 1: all sampled rows; row 2: the policy phase only. Columns: Base density, TAP-Self
   density (same axes and colour scale per row), and the mean reward per hexagon (row 1) or the
@@ -205,8 +363,12 @@ def plot(task, y, variant, reward, policy, out_path, gridsize, meta):
 
 
 def analyse(task: str, args: argparse.Namespace) -> dict[str, Any]:
+  """Map and statistics of ``task``'s runs: RUNS/TASK-VARIANT, or ``--dirs`` (then ``task``
+  is only a name: the task is the runs')."""
   t0 = time.perf_counter()
   runs = {v: args.runs / f"{task}-{v}" for v in VARIANTS}
+  if args.dirs:
+    runs = dict(zip(VARIANTS, args.dirs, strict=True))
   data = {v: load_buffer(runs[v]) for v in VARIANTS}
   base, tap = data["base"], data["tap-self"]
   cb, ct = base["config"], tap["config"]
@@ -253,8 +415,9 @@ def analyse(task: str, args: argparse.Namespace) -> dict[str, Any]:
   x = np.concatenate(feats).astype(np.float64)
   variant, seed = np.concatenate(variant), np.concatenate(seed)
   reward, policy = np.concatenate(reward), np.concatenate(policy)
-  sd = x.std(0)
-  x = (x - x.mean(0)) / np.where(sd > 0, sd, 1.0)
+  center, sd = x.mean(0), x.std(0)
+  scale = np.where(sd > 0, sd, 1.0)
+  x = (x - center) / scale
   print(
     f"features: {x.shape[1]} (obs {base['obs'].shape[1]}, action {base['action'].shape[1]}, "
     f"1 reward); samples per variant: {[len(picks[v]) for v in VARIANTS]}"
@@ -297,6 +460,10 @@ def analyse(task: str, args: argparse.Namespace) -> dict[str, Any]:
       f"{c['share0']:.3f}, TAP-Self {c['share1']:.3f}; only Base {c['only0']:.3f}, only "
       f"TAP-Self {c['only1']:.3f} (permutation p={c['p']:.3g} for the difference)"
     )
+  units = None
+  if cb.seeds > 1:  # after the row-level statistics, so that their random draws stay as they were
+    units = run_level(data, start, center, scale, y, variant, seed, policy, edges, args, rng)
+    print_run_level(task, units)
   rewards = {}
   for i, v in enumerate(VARIANTS):
     for phase, keep in (("all", np.ones_like(policy)), ("policy", policy)):
@@ -312,7 +479,7 @@ def analyse(task: str, args: argparse.Namespace) -> dict[str, Any]:
         f"reward {v:8s} {phase:6s}: mean {r.mean():.3f}, q10 {np.quantile(r, 0.1):.3f}, "
         f"median {np.median(r):.3f}, q90 {np.quantile(r, 0.9):.3f} (n={len(r)})"
       )
-  budget = base["step"] / PAPER_STEPS.get(task, np.nan)
+  budget = base["step"] / PAPER_STEPS.get(cb.task, np.nan)
   meta = dict(step=base["step"], seeds=cb.seeds, budget=budget)
   png = args.out / f"fig4_{task}.png"
   plot(task, y, variant, reward, policy, png, args.hexes, meta)
@@ -323,7 +490,7 @@ def analyse(task: str, args: argparse.Namespace) -> dict[str, Any]:
     task=task,
     step=int(base["step"]),
     seeds=int(cb.seeds),
-    paper_steps=PAPER_STEPS.get(task),
+    paper_steps=PAPER_STEPS.get(cb.task),
     budget_fraction=float(budget),
     start_steps=int(start),
     filled_rows_per_variant=int(len(base["reward"])),
@@ -341,6 +508,7 @@ def analyse(task: str, args: argparse.Namespace) -> dict[str, Any]:
     coverage=coverage,
     reward=rewards,
     knn=rows,
+    run_level=units,
   )
 
 
@@ -357,8 +525,20 @@ def main() -> None:
   p.add_argument("--permutations", type=int, default=200)
   p.add_argument("--grid", type=int, default=40, help="G of the G x G coverage grid")
   p.add_argument("--hexes", type=int, default=40, help="hexbin grid size of the density panels")
-  p.add_argument("--reuse", action="store_true", help="reuse RUNS/embedding_TASK.npz if present")
+  p.add_argument("--reuse", action="store_true", help="reuse runs/embedding_TASK.npz if present")
+  p.add_argument(
+    "--run-rows", type=int, default=5000, help="policy-phase rows per run of the separation test"
+  )
+  p.add_argument(
+    "--dirs",
+    nargs=2,
+    type=Path,
+    metavar=("BASE", "TAP_SELF"),
+    help="the two run directories (instead of RUNS/TASK-VARIANT); TASK names the outputs",
+  )
   args = p.parse_args()
+  if args.dirs and len(args.tasks) != 1:
+    p.error(f"--dirs takes one name for its outputs (e.g. humanoid_walk_c1), got {args.tasks}")
   results = [analyse(task, args) for task in args.tasks]
   path = args.out / "summary.json"
   old = json.loads(path.read_text()) if path.exists() else {}
