@@ -134,6 +134,29 @@ def test_physics_rows_step_with_random_or_zero_actions():
 
 
 @pytest.mark.slow
+def test_suites_time_each_port_beside_playgrounds_and_keep_their_files(tmp_path):
+  """`tapjax bench --suites`: a row per task of tapjax's own suite, its rate beside Playground's
+  port's (both timed in the same rounds) and their ratio; a task outside the suite, or outputs
+  that exist without --overwrite, are one-line errors."""
+  with pytest.raises(
+    TapjaxError, match=r"^--suites nope: not a task of tapjax's own suite; valid: "
+  ):
+    main(["--suites", "nope", "--out", str(tmp_path)])
+  main(["--suites", "cartpole_balance", "--physics-steps", "3", "--out", str(tmp_path)])
+  [row] = json.loads((tmp_path / "suites.json").read_text())["rows"]
+  assert (row["task"], row["envs"], row["steps"], row["reps"]) == ("cartpole_balance", 10, 3, 3)
+  for key in ("tapjax", "playground", "ratio"):
+    assert 0 < row[key]["min"] <= row[key]["median"] <= row[key]["max"], key
+  table = (tmp_path / "suites.md").read_text()
+  assert table.startswith("# tapjax bench --suites: physics env-steps/s, 10 envs")
+  median = row["ratio"]["median"]
+  assert f"| cartpole_balance | {row['tapjax']['median']:,.0f} (" in table
+  assert f"| {median:.2f} ({row['ratio']['min']:.2f}-{row['ratio']['max']:.2f}) |" in table
+  with pytest.raises(TapjaxError, match=r"suites\.md already exist; pass --overwrite"):
+    main(["--suites", "cartpole_balance", "--out", str(tmp_path)])
+
+
+@pytest.mark.slow
 def test_bench_smoke_writes_json_and_table(tmp_path):
   flags = ["--task", "cartpole_balance", "--seeds", "1", "--shapings", "base", "--rounds", "2"]
   small = ["--e2e", "td3:base:1", "--chunk-steps", "10", "--buffer-size", "1000"]
