@@ -182,8 +182,13 @@ def _stored_layout(item_dir: Path, step: int) -> dict[str, Any]:
   directory = item_dir.parent.parent
   if not item_dir.exists():
     raise DamagedCheckpoint(directory, step, f"no {item_dir}")
-  checkpointer = ocp.StandardCheckpointer(multiprocessing_options=_this_process_only())
-  meta = checkpointer.metadata(item_dir.absolute())  # orbax needs absolute paths
+  # The item's handler, not a Checkpointer: a Checkpointer also looks for step metadata in the
+  # item's folder, which the manager writes one level up, and logs a warning on every restore.
+  handler = ocp.StandardCheckpointHandler(multiprocessing_options=_this_process_only())
+  try:
+    meta = handler.metadata(item_dir.absolute())  # orbax needs absolute paths
+  finally:
+    handler.close()
   tree = getattr(meta, "item_metadata", meta)
   if tree is None:
     raise DamagedCheckpoint(directory, step, f"no readable metadata in {item_dir}")
@@ -284,7 +289,7 @@ def _placed_like(value: np.ndarray, leaf: Any) -> jax.Array:
   """``value`` placed as ``leaf`` is: on its sharding if it is committed, else uncommitted on
   the default device (as a fresh train state is), so that a jitted function called with a
   restored state reuses the program it compiled for fresh ones (a committed argument is
-  another signature: one more compile). ``restore`` drops each numpy leaf once it is placed (on
+  another signature: one more compile). The restores drop each numpy leaf once it is placed (on
   CPU, ``device_put`` shares a 64-byte-aligned numpy array's memory and copies others)."""
   if isinstance(leaf, jax.Array) and leaf.committed:
     return jax.device_put(value, leaf.sharding)
@@ -295,7 +300,8 @@ def restore_part(directory: Path, step: int, prefix: str, like: Any) -> Any:
   """The part of checkpoint ``step`` under the tree path ``prefix`` (e.g.
   ``.agent.target_params``), restored into ``like``'s structure (its paths below ``prefix``),
   reading no other leaf: a run's target networks without building its train state or reading
-  its replay buffers. Shapes and dtypes are checked first, as ``restore`` does."""
+  its replay buffers. Shapes and dtypes are checked first, and leaves placed, as ``restore``
+  does."""
   named = [(prefix + name, leaf) for name, leaf in _named_leaves(like)]
   item_dir = Path(directory) / str(step) / _ITEM
   try:
@@ -309,14 +315,16 @@ def restore_part(directory: Path, step: int, prefix: str, like: Any) -> Any:
     expected = {name: ocp.utils.to_shape_dtype_struct(leaf) for name, leaf in named}
     _check_layout(str(directory), step, stored, expected, without_buffers=False)
     target = {name: np.empty(leaf.shape, leaf.dtype) for name, leaf in expected.items()}
+    as_numpy = {name: ocp.RestoreArgs(restore_type=np.ndarray) for name in target}
     restored = ocp.PyTreeCheckpointer().restore(
-      item_dir.absolute(), args=ocp.args.PyTreeRestore(target, partial_restore=True)
+      item_dir.absolute(),
+      args=ocp.args.PyTreeRestore(target, as_numpy, partial_restore=True),
     )
   except TapjaxError:
     raise
   except Exception as e:  # orbax raises many types; the user needs one line
     raise DamagedCheckpoint(directory, step, f"cannot restore it: {_first_line(e)}") from e
-  leaves = [restored[name] for name, _ in named]
+  leaves = [_placed_like(restored.pop(name), leaf) for name, leaf in named]
   return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(like), leaves)
 
 

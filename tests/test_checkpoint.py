@@ -1,8 +1,11 @@
 """Orbax checkpoint of the complete train state: a restored run continues bit-identically."""
 
+import logging
+import warnings
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -56,6 +59,22 @@ def test_missing_and_mismatched_checkpoints_are_clear_errors(tiny_compiled, tmp_
   other = tiny_compiled.init(np.arange(4, dtype=np.int32))  # 4 seeds: every shape differs
   with pytest.raises(TapjaxError, match="does not match this run"):
     checkpoint.restore(Path("ckpt"), 20, other)
+
+
+def test_restores_place_leaves_as_like_and_log_nothing(tmp_path, caplog):
+  """``restore`` and ``restore_part`` give device arrays placed as ``like``'s leaves, and print
+  none of orbax's warnings (a resume, an evaluation and a prior's load each restore)."""
+  tree = {"a": jnp.arange(8.0), "b": jnp.arange(4)}
+  checkpoint.save(tmp_path, 1, tree)
+  with warnings.catch_warnings(record=True) as caught, caplog.at_level(logging.INFO):
+    warnings.simplefilter("always")
+    restored = checkpoint.restore(tmp_path, 1, tree)
+    part = checkpoint.restore_part(tmp_path, 1, "['a']", tree["a"])
+  assert [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING] == []
+  assert [str(w.message) for w in caught] == []
+  for got, want in ((restored["a"], tree["a"]), (restored["b"], tree["b"]), (part, tree["a"])):
+    assert isinstance(got, jax.Array) and not got.committed
+    np.testing.assert_array_equal(got, want)
 
 
 LEGACY = Path(__file__).parent / "fixtures" / "legacy_checkpoints"
