@@ -44,10 +44,16 @@ case ${1:-} in
     for arm in "${ARMS[@]}"; do
       f=$HERE/runs/$arm/evals.csv
       if [ -f "$f" ]; then
-        echo "$arm: evaluated up to step $(tail -n +2 "$f" | cut -d, -f1 | sort -n | tail -1) of $STEPS"
+        line="$arm: evaluated up to step $(tail -n +2 "$f" | cut -d, -f1 | sort -n | tail -1) of $STEPS"
       else
-        echo "$arm: no evaluations yet"
+        line="$arm: no evaluations yet"
       fi
+      # Where `start` would continue from (git-ignored, this machine only), and whether it runs.
+      saved=$(ls "$HERE/runs/$arm/checkpoints" 2>/dev/null | grep -E '^[0-9]+$' | sort -n |
+        paste -sd ' ' || true)
+      running=$(pgrep -f -- "(--out|--resume) $HERE/runs/$arm( |$)" >/dev/null && echo running ||
+        echo "not running")
+      echo "$line; checkpoints: ${saved:-none}; $running"
     done ;;
   *) echo "usage: $0 start|stop|status" >&2; exit 2 ;;
 esac

@@ -4,7 +4,7 @@
 #
 #   experiments/c1_humanoid_walk/run.sh start    # start both arms, or continue them (--resume)
 #   experiments/c1_humanoid_walk/run.sh stop     # SIGTERM: each saves a checkpoint and exits
-#   experiments/c1_humanoid_walk/run.sh status   # steps reached, from the CSVs
+#   experiments/c1_humanoid_walk/run.sh status   # evaluated steps (CSVs), saved checkpoints, running or not
 #
 # Layout (experiments/layout_2core, experiments/arms.sh): two single-threaded processes, one
 # per core, niced: Base (10 members) on core 0, TAP-Self (10 members) on core 1. Each arm's

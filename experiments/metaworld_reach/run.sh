@@ -5,7 +5,7 @@
 #
 #   experiments/metaworld_reach/run.sh start    # start both arms, or continue them (--resume)
 #   experiments/metaworld_reach/run.sh stop     # SIGTERM: each saves a checkpoint and exits
-#   experiments/metaworld_reach/run.sh status   # steps reached, from the CSVs
+#   experiments/metaworld_reach/run.sh status   # evaluated steps (CSVs), saved checkpoints, running or not
 #
 # Layout as experiments/c1_humanoid_walk (experiments/arms.sh): Base on core 0, TAP-Self on
 # core 1, single-threaded, niced; checkpoints git-ignored, the last 2 kept.

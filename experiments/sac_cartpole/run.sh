@@ -5,7 +5,7 @@
 #
 #   experiments/sac_cartpole/run.sh start    # start both arms, or continue them (--resume)
 #   experiments/sac_cartpole/run.sh stop     # SIGTERM: each saves a checkpoint and exits
-#   experiments/sac_cartpole/run.sh status   # steps reached, from the CSVs
+#   experiments/sac_cartpole/run.sh status   # evaluated steps (CSVs), saved checkpoints, running or not
 #
 # Layout (experiments/layout_2core, experiments/arms.sh): two single-threaded processes, one
 # per core: Base on core 0, TAP-Self on core 1, at nice 5 (ahead of C1's nice-19 arms, behind
