@@ -525,7 +525,7 @@ def main() -> None:
   p.add_argument("--permutations", type=int, default=200)
   p.add_argument("--grid", type=int, default=40, help="G of the G x G coverage grid")
   p.add_argument("--hexes", type=int, default=40, help="hexbin grid size of the density panels")
-  p.add_argument("--reuse", action="store_true", help="reuse runs/embedding_TASK.npz if present")
+  p.add_argument("--reuse", action="store_true", help="reuse RUNS/embedding_TASK.npz if present")
   p.add_argument(
     "--run-rows", type=int, default=5000, help="policy-phase rows per run of the separation test"
   )
