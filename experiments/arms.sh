@@ -5,6 +5,8 @@
 # core and niced (NICE, default 19) so that other work on the machine goes first. Each arm's
 # run directory is $HERE/runs/<arm>; its checkpoints (git-ignored) let `start` continue it in a later session
 # (--resume); its CSVs are committed at the end of every stage.
+# The command lines of an arm's process (started with --out, continued with --resume).
+arm_process() { echo "(--out|--resume) $HERE/runs/$1( |$)"; }
 case ${1:-} in
   start)
     # Linux autogroups give every session an equal share whatever its processes' nice
@@ -15,7 +17,7 @@ case ${1:-} in
     fi
     mkdir -p "$HERE/runs"
     for arm in "${ARMS[@]}"; do
-      if pgrep -f -- "(--out|--resume) $HERE/runs/$arm( |$)" >/dev/null; then
+      if pgrep -f -- "$(arm_process "$arm")" >/dev/null; then
         echo "$arm: already running"; continue
       fi
       if [ -f "$HERE/runs/$arm/config.json" ]; then
@@ -36,7 +38,7 @@ case ${1:-} in
     done ;;
   stop)
     for arm in "${ARMS[@]}"; do
-      pkill -TERM -f -- "(--out|--resume) $HERE/runs/$arm( |$)" && echo "$arm: SIGTERM sent" ||
+      pkill -TERM -f -- "$(arm_process "$arm")" && echo "$arm: SIGTERM sent" ||
         echo "$arm: not running"
     done
     echo "each saves a checkpoint at its next chunk boundary (under a minute) and exits" ;;
@@ -51,7 +53,7 @@ case ${1:-} in
       # Where `start` would continue from (git-ignored, this machine only), and whether it runs.
       saved=$(ls "$HERE/runs/$arm/checkpoints" 2>/dev/null | grep -E '^[0-9]+$' | sort -n |
         paste -sd ' ' || true)
-      running=$(pgrep -f -- "(--out|--resume) $HERE/runs/$arm( |$)" >/dev/null && echo running ||
+      running=$(pgrep -f -- "$(arm_process "$arm")" >/dev/null && echo running ||
         echo "not running")
       echo "$line; checkpoints: ${saved:-none}; $running"
     done ;;

@@ -66,11 +66,11 @@ def test_restores_place_leaves_as_like_and_log_nothing(tmp_path, caplog):
   none of orbax's warnings (a resume, an evaluation and a prior's load each restore)."""
   tree = {"a": jnp.arange(8.0), "b": jnp.arange(4)}
   checkpoint.save(tmp_path, 1, tree)
-  with warnings.catch_warnings(record=True) as caught, caplog.at_level(logging.INFO):
+  with warnings.catch_warnings(record=True) as caught, caplog.at_level(logging.WARNING):
     warnings.simplefilter("always")
     restored = checkpoint.restore(tmp_path, 1, tree)
     part = checkpoint.restore_part(tmp_path, 1, "['a']", tree["a"])
-  assert [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING] == []
+  assert [r.getMessage() for r in caplog.records] == []
   assert [str(w.message) for w in caught] == []
   for got, want in ((restored["a"], tree["a"]), (restored["b"], tree["b"]), (part, tree["a"])):
     assert isinstance(got, jax.Array) and not got.committed

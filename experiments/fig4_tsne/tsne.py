@@ -88,14 +88,18 @@ def knn_same_fraction(neighbours: np.ndarray, labels: np.ndarray) -> np.ndarray:
   return (labels[neighbours] == labels[:, None]).mean(axis=1)
 
 
+def neighbours_of(x: np.ndarray, k: int) -> np.ndarray:
+  """Indices [n, k] of each row's k nearest other rows of ``x``."""
+  return NearestNeighbors(n_neighbors=k + 1).fit(x).kneighbors(x, return_distance=False)[:, 1:]
+
+
 def knn_test(
   x: np.ndarray, labels: np.ndarray, k: int, permutations: int, rng: np.random.Generator
 ) -> dict[str, float]:
   """Schilling's kNN two-sample statistic of the 0/1 ``labels`` in space ``x``, with a label
   permutation p-value (one-sided: more same-group neighbours than chance) and a bootstrap 95%
   interval over points."""
-  nn = NearestNeighbors(n_neighbors=k + 1).fit(x)
-  neighbours = nn.kneighbors(x, return_distance=False)[:, 1:]
+  neighbours = neighbours_of(x, k)
   per_point = knn_same_fraction(neighbours, labels)
   stat = float(per_point.mean())
   null = np.array(
@@ -162,10 +166,8 @@ def pair_separation(x: dict[int, np.ndarray], k: int) -> np.ndarray:
   for i, a in enumerate(runs):
     for j in range(i + 1, len(runs)):
       b = runs[j]
-      union = np.concatenate([x[a], x[b]])
       labels = np.repeat([0, 1], [len(x[a]), len(x[b])])
-      nn = NearestNeighbors(n_neighbors=k + 1).fit(union)
-      neighbours = nn.kneighbors(union, return_distance=False)[:, 1:]
+      neighbours = neighbours_of(np.concatenate([x[a], x[b]]), k)
       s[i, j] = s[j, i] = knn_same_fraction(neighbours, labels).mean()
   return s
 
@@ -178,33 +180,31 @@ def separation_test(s: np.ndarray, seeds: int) -> dict[str, Any]:
   two runs of a seed (exchangeable under no effect of the method: they share the seed's initial
   networks and random-phase actions); same-seed pairs enter neither mean."""
 
-  def t_of(swap: np.ndarray) -> float:
+  seed = np.tile(np.arange(seeds), 2)
+  i, j = np.triu_indices(2 * seeds, 1)
+  other = seed[i] != seed[j]
+
+  def means(swap: np.ndarray) -> tuple[float, float]:
+    """(cross-method, same-method) mean s over pairs of different seeds, after ``swap``."""
     method = np.concatenate([swap, 1 - swap])  # run r's method after the relabeling
-    seed = np.tile(np.arange(seeds), 2)
-    i, j = np.triu_indices(2 * seeds, 1)
-    other = seed[i] != seed[j]
     cross = other & (method[i] != method[j])
     same = other & (method[i] == method[j])
-    return float(s[i[cross], j[cross]].mean() - s[i[same], j[same]].mean())
+    return float(s[i[cross], j[cross]].mean()), float(s[i[same], j[same]].mean())
 
-  observed = t_of(np.zeros(seeds, int))
-  null = np.array([t_of(np.array([(m >> b) & 1 for b in range(seeds)])) for m in range(2**seeds)])
-  same_seed = np.array([s[i, seeds + i] for i in range(seeds)])
+  cross_mean, same_mean = means(np.zeros(seeds, int))
+  observed = cross_mean - same_mean
+  null = np.array(
+    [np.subtract(*means(np.array([(m >> b) & 1 for b in range(seeds)]))) for m in range(2**seeds)]
+  )
   return dict(
     t=observed,
     p=float(np.mean(null >= observed - 1e-12)),
     smallest_p=float(np.mean(null >= null.max() - 1e-12)),
     relabelings=int(2**seeds),
-    cross_mean=observed + float(_same_method_mean(s, seeds)),
-    same_method_mean=float(_same_method_mean(s, seeds)),
-    same_seed=[float(v) for v in same_seed],
+    cross_mean=cross_mean,
+    same_method_mean=same_mean,
+    same_seed=[float(s[k, seeds + k]) for k in range(seeds)],
   )
-
-
-def _same_method_mean(s: np.ndarray, seeds: int) -> float:
-  base = s[:seeds, :seeds][np.triu_indices(seeds, 1)]
-  tap = s[seeds:, seeds:][np.triu_indices(seeds, 1)]
-  return float(np.concatenate([base, tap]).mean())
 
 
 def run_level(
